@@ -1,0 +1,262 @@
+//! Matrix-vector products and activations, written so LLVM vectorises them.
+//!
+//! Weights are read straight from the blob: f32 as little-endian 4-byte groups (one
+//! unaligned load each on little-endian targets, so zero copy costs nothing there), int8 as
+//! bytes. Dot products keep 16 independent lane accumulators: integer sums may be reordered
+//! freely, and for f32 the fixed lane order makes the result deterministic and
+//! vectorisable without fast-math. No function here can panic: every loop is a `zip` over
+//! chunks, so a short slice only shortens the loop.
+
+/// A little-endian f32 as stored in a blob.
+pub type Le32 = [u8; 4];
+
+const LANES: usize = 16;
+
+/// Scale of the i16 activation grid: `x ≈ q · max|x| / ACT_Q_MAX`.
+pub const ACT_Q_MAX: f32 = 32767.0;
+
+#[inline(always)]
+pub(crate) fn le(b: &Le32) -> f32 {
+    f32::from_le_bytes(*b)
+}
+
+/// Dot product of a row of little-endian f32 weights with `x`.
+#[inline(always)]
+pub fn dot_f32(row: &[Le32], x: &[f32]) -> f32 {
+    let (rc, rt) = row.as_chunks::<LANES>();
+    let (xc, xt) = x.as_chunks::<LANES>();
+    let mut acc = [0.0f32; LANES];
+    for (w, v) in rc.iter().zip(xc) {
+        for k in 0..LANES {
+            acc[k] += le(&w[k]) * v[k];
+        }
+    }
+    let mut tail = 0.0f32;
+    for (w, v) in rt.iter().zip(xt) {
+        tail += le(w) * v;
+    }
+    sum_lanes(acc) + tail
+}
+
+#[inline(always)]
+fn sum_lanes(a: [f32; LANES]) -> f32 {
+    // Pairwise, fixed order: vectorises and rounds the same on every target.
+    let mut h = [0.0f32; 8];
+    for k in 0..8 {
+        h[k] = a[k] + a[k + 8];
+    }
+    let q = [h[0] + h[4], h[1] + h[5], h[2] + h[6], h[3] + h[7]];
+    (q[0] + q[2]) + (q[1] + q[3])
+}
+
+/// Dot product of a row of int8 weights with i16 activations, exact in i32.
+///
+/// |w| ≤ 128 and |q| ≤ 32767 bound each product by 2²², so rows of up to 512 columns cannot
+/// overflow; the wrapping operations only keep debug builds free of overflow checks.
+#[inline(always)]
+pub fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
+    let (rc, rt) = row.as_chunks::<LANES>();
+    let (xc, xt) = x.as_chunks::<LANES>();
+    let mut acc = [0i32; LANES];
+    for (w, v) in rc.iter().zip(xc) {
+        for k in 0..LANES {
+            acc[k] = acc[k].wrapping_add(i32::from(w[k] as i8).wrapping_mul(i32::from(v[k])));
+        }
+    }
+    let (rc4, rt4) = rt.as_chunks::<4>();
+    let (xc4, xt4) = xt.as_chunks::<4>();
+    let mut acc4 = [0i32; 4];
+    for (w, v) in rc4.iter().zip(xc4) {
+        for k in 0..4 {
+            acc4[k] = acc4[k].wrapping_add(i32::from(w[k] as i8).wrapping_mul(i32::from(v[k])));
+        }
+    }
+    let mut s = 0i32;
+    for (&w, &v) in rt4.iter().zip(xt4) {
+        s = s.wrapping_add(i32::from(w as i8).wrapping_mul(i32::from(v)));
+    }
+    for a in acc.into_iter().chain(acc4) {
+        s = s.wrapping_add(a);
+    }
+    s
+}
+
+/// Activations quantised to i16 with one scale for the whole vector.
+#[derive(Clone, Copy, Debug)]
+pub struct QuantAct<const C: usize> {
+    /// `round(x / scale)`, in `[-32767, 32767]`.
+    pub q: [i16; C],
+    /// Step of the grid (`max|x| / 32767`); 0 when `x` is all zeros.
+    pub scale: f32,
+}
+
+impl<const C: usize> QuantAct<C> {
+    /// All zeros; what the f32 path passes where it needs no quantised input.
+    pub const ZERO: Self = QuantAct { q: [0; C], scale: 0.0 };
+
+    /// Quantises finite `x` symmetrically to 16 bits. The relative error of each element is
+    /// at most `1 / 65534` of `max|x|`, far below the int8 weight error.
+    #[inline(always)]
+    pub fn new(x: &[f32; C]) -> Self {
+        let m = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        if !(m > 0.0) {
+            return Self::ZERO;
+        }
+        let inv = ACT_Q_MAX / m;
+        let mut q = [0i16; C];
+        for (d, &v) in q.iter_mut().zip(x) {
+            let t = v * inv;
+            // Round half away from zero; `as` saturates, so no value can wrap.
+            *d = (t + 0.5f32.copysign(t)) as i16;
+        }
+        QuantAct { q, scale: m / ACT_Q_MAX }
+    }
+}
+
+/// `y = W x + b` (or `y += W x + b` when `ADD`) with f32 weights, `W` row-major `[y.len()][C]`.
+#[inline(always)]
+pub fn matvec_f32<const C: usize, const ADD: bool>(
+    w: &[Le32],
+    b: &[Le32],
+    x: &[f32; C],
+    y: &mut [f32],
+) {
+    const { assert!(C > 0) };
+    for ((yr, row), br) in y.iter_mut().zip(w.chunks_exact(C)).zip(b) {
+        let v = le(br) + dot_f32(row, x);
+        *yr = if ADD { *yr + v } else { v };
+    }
+}
+
+/// `y = W x + b` (or `y += …` when `ADD`) with int8 weights and one f32 scale per row.
+///
+/// The integer dot product is exact; the scales of the row and of `x` are applied once per
+/// row, so the only rounding is the int8 weight grid and the i16 activation grid.
+#[inline(always)]
+pub fn matvec_i8<const C: usize, const ADD: bool>(
+    w: &[u8],
+    scale: &[Le32],
+    b: &[Le32],
+    x: &QuantAct<C>,
+    y: &mut [f32],
+) {
+    const { assert!(C > 0) };
+    for (((yr, row), sr), br) in y.iter_mut().zip(w.chunks_exact(C)).zip(scale).zip(b) {
+        let acc = dot_i8(row, &x.q);
+        let v = le(br) + (le(sr) * x.scale) * acc as f32;
+        *yr = if ADD { *yr + v } else { v };
+    }
+}
+
+/// ELU with α = 1 (PyTorch's default), via `expm1` for accuracy near zero.
+#[inline(always)]
+pub fn elu(x: f32) -> f32 {
+    if x > 0.0 { x } else { libm::expm1f(x) }
+}
+
+/// Logistic sigmoid; saturates to exactly 0 or 1 instead of overflowing.
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + libm::expf(-x))
+}
+
+/// Hyperbolic tangent.
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    libm::tanhf(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn le_row(v: &[f32]) -> [[u8; 4]; 40] {
+        let mut out = [[0u8; 4]; 40];
+        for (o, x) in out.iter_mut().zip(v) {
+            *o = x.to_le_bytes();
+        }
+        out
+    }
+
+    #[test]
+    fn dot_f32_matches_naive_sum_for_all_tail_lengths() {
+        let mut w = [0.0f32; 40];
+        let mut x = [0.0f32; 40];
+        for i in 0..40 {
+            w[i] = (i as f32 * 0.37).sin();
+            x[i] = (i as f32 * 0.91).cos();
+        }
+        let rows = le_row(&w);
+        for n in 0..=40 {
+            let naive: f32 = w[..n].iter().zip(&x[..n]).map(|(a, b)| a * b).sum();
+            let got = dot_f32(&rows[..n], &x[..n]);
+            assert!((got - naive).abs() < 1e-5, "n={n}: {got} vs {naive}");
+        }
+    }
+
+    #[test]
+    fn dot_i8_is_exact_including_extremes() {
+        let mut w = [0u8; 40];
+        let mut x = [0i16; 40];
+        for i in 0..40 {
+            w[i] = (i as u8).wrapping_mul(37).wrapping_add(128);
+            x[i] = if i % 3 == 0 { i16::MAX } else { -(i as i16) * 800 };
+        }
+        w[0] = 0x80; // -128, the one value symmetric quantisation never writes
+        for n in 0..=40 {
+            let naive: i64 = w[..n].iter().zip(&x[..n]).map(|(&a, &b)| (a as i8 as i64) * b as i64).sum();
+            assert_eq!(dot_i8(&w[..n], &x[..n]) as i64, naive, "n={n}");
+        }
+    }
+
+    #[test]
+    fn activation_quantisation_error_is_within_half_a_step() {
+        let mut x = [0.0f32; 28];
+        for (i, v) in x.iter_mut().enumerate() {
+            *v = (i as f32 - 13.5) * 0.173;
+        }
+        let q = QuantAct::new(&x);
+        let m = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        assert_eq!(q.scale, m / ACT_Q_MAX);
+        for (v, &qi) in x.iter().zip(&q.q) {
+            assert!((qi as f32 * q.scale - v).abs() <= 0.5 * q.scale * 1.0001);
+        }
+        assert_eq!(q.q[0], -32767);
+        assert_eq!(QuantAct::new(&[0.0f32; 4]).scale, 0.0);
+    }
+
+    #[test]
+    fn matvec_i8_applies_row_and_activation_scales() {
+        // Two rows of 16: [1,1,...] scale 0.5 and [-2,...] scale 0.25, bias 1 and -1.
+        let mut w = [0u8; 32];
+        w[..16].fill(1);
+        w[16..].fill((-2i8) as u8);
+        let scale = [0.5f32.to_le_bytes(), 0.25f32.to_le_bytes()];
+        let b = [1.0f32.to_le_bytes(), (-1.0f32).to_le_bytes()];
+        let x = QuantAct::new(&[1.0f32; 16]);
+        let mut y = [0.0f32; 2];
+        matvec_i8::<16, false>(&w, &scale, &b, &x, &mut y);
+        assert!((y[0] - (1.0 + 0.5 * 16.0)).abs() < 1e-4);
+        assert!((y[1] - (-1.0 - 0.25 * 2.0 * 16.0)).abs() < 1e-4);
+        matvec_i8::<16, true>(&w, &scale, &b, &x, &mut y);
+        assert!((y[0] - 18.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn activations_match_reference_values() {
+        // (x, elu, sigmoid, tanh) from the closed forms evaluated in f64.
+        let table = [
+            (0.0f32, 0.0f32, 0.5f32, 0.0f32),
+            (1.0, 1.0, 0.731_058_6, 0.761_594_2),
+            (-1.0, -0.632_120_56, 0.268_941_43, -0.761_594_2),
+            (-20.0, -0.999_999_998, 2.061_153_6e-9, -1.0),
+        ];
+        for (x, e, s, t) in table {
+            assert!((elu(x) - e).abs() < 1e-7, "elu({x})");
+            assert!((sigmoid(x) - s).abs() < 1e-7, "sigmoid({x})");
+            assert!((tanh(x) - t).abs() < 1e-7, "tanh({x})");
+        }
+        assert_eq!(sigmoid(-200.0), 0.0);
+        assert_eq!(sigmoid(200.0), 1.0);
+    }
+}

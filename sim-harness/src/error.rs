@@ -1,0 +1,35 @@
+//! Typed errors of the simulator and its tools.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(
+        "the Fetch model was not found in {0}; run `cargo xtask setup` (or set SUBSUME_ASSETS_DIR \
+         to a directory holding fetch/pick_and_place.xml)"
+    )]
+    AssetsMissing(PathBuf),
+    #[error("MuJoCo could not load the Fetch model: {0}")]
+    Model(String),
+    #[error("unknown task `{0}` (expected `gym-v4` or `rotated`)")]
+    UnknownTask(String),
+    #[error("unknown object `{0}` (expected `cube` or `bar`)")]
+    UnknownObject(String),
+    #[error("action has {got} components but task `{task}` takes {expected}")]
+    ActionLength {
+        task: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("action component {index} is not finite ({value})")]
+    NonFiniteAction { index: usize, value: f64 },
+    #[error("the episode is over (truncated or faulted); call reset first")]
+    EpisodeOver,
+    #[error("invalid scenario: {0}")]
+    Scenario(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}

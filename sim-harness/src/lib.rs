@@ -1,0 +1,15 @@
+//! sim-harness: the MuJoCo Fetch pick-and-place simulator, scenario replay, and (later)
+//! closed-loop runs of exported policies.
+//!
+//! One [`Scene`] per object holds the shared model; one [`FetchEnv`] per thread holds a
+//! `MjData`. [`layout`] is the single definition of the observation and action vectors.
+
+pub mod env;
+pub mod error;
+pub mod layout;
+pub mod scenario;
+pub mod scene;
+
+pub use env::{FetchEnv, InitialConditions, Observation, RewardKind, SimFault, Step, Task};
+pub use error::SimError;
+pub use scene::{Object, Scene};

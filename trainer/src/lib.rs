@@ -1,0 +1,1 @@
+//! trainer: expert behaviours, behaviour cloning and the choreographer.
