@@ -1,9 +1,62 @@
-//! policy-core: the no_std policy runtime (network definition, kernels, blob decoder).
+//! policy-core: the `no_std` runtime that robot firmware links to run a subsume policy.
+//!
+//! A blob (written by the `export` crate, specified in `FORMAT.md`) holds the observation
+//! normaliser, the shared feature extractor, the behaviour heads and the LSTM arbiter.
+//! [`Policy::from_blob`] validates it once and borrows the weights in place; each control
+//! period the firmware calls [`Policy::step`] with a 28-float observation and a
+//! [`PolicyState`] it owns, and sends the returned 5-float action.
+//!
+//! ```
+//! use policy_core::{Policy, PolicyState, OBS_DIM};
+//!
+//! static BLOB: &[u8] = include_bytes!("../tests/data/deployed-int8.blob");
+//!
+//! let policy = Policy::from_blob(BLOB).expect("blob was validated by export");
+//! let mut state = PolicyState::new();
+//! let obs = [0.0f32; OBS_DIM];
+//! let action = match policy.step(&mut state, &obs) {
+//!     Ok(out) => out.action,
+//!     Err(_) => state.safe_action(), // hold position, keep the gripper command
+//! };
+//! assert!(action.iter().all(|a| a.abs() <= 1.0));
+//! ```
+//!
+//! # Guarantees, and what shows each
+//! - **No heap.** The crate is `#![no_std]` without `alloc`; `tests/no_alloc.rs` runs
+//!   `from_blob` and 10,000 steps under a counting global allocator and asserts zero
+//!   allocations.
+//! - **No panics on the step path.** Kernels iterate with `zip` over chunks (no indexing
+//!   that could fail), integer sums wrap by construction, and float-to-int casts saturate.
+//!   `examples/no_panic.rs` wraps `step` in `#[no_panic]`: its release build fails to link
+//!   if any panic path survives (`cargo build -p policy-core --release --example no_panic
+//!   --features check-no-panic`).
+//! - **No unsafe.** `#![forbid(unsafe_code)]`.
+//! - **f32 only.** No `f64` appears in the source (`tests/source_rules.rs` checks), so
+//!   single-precision FPUs never fall back to soft-float doubles.
+//! - **Bad input is refused, not propagated.** Non-finite observations (or a non-finite
+//!   result) give a [`StepError`] and leave the state untouched; [`safe_action`] is the
+//!   documented fallback. Every malformed blob gives a typed [`BlobError`] (fuzzed, and
+//!   100,000 mutated blobs in `tests/mutated_blobs.rs`).
+//!
+//! Memory figures (measured by `cargo bench -p policy-core --bench footprint`) and the
+//! firmware example are in `README.md`.
 #![no_std]
 #![forbid(unsafe_code)]
+#![warn(missing_docs)]
 
-/// Length of the policy input: observation (25) ++ desired goal (3).
-pub const OBS_DIM: usize = 28;
+pub mod arch;
+pub mod blob;
+mod crc32;
+pub mod kernels;
+mod policy;
+
+pub use arch::{
+    ACTION_DIM, Behaviour, FEATURE_DIM, Head, LOG_STD_MAX, LOG_STD_MIN, LSTM_HIDDEN, ModelKind,
+    N_BEHAVIOURS, OBS_DIM,
+};
+pub use blob::{BlobError, Precision};
+pub use crc32::crc32;
+pub use policy::{HeadOut, Policy, PolicyState, SAFE_ACTION, StepError, StepOut, safe_action};
 
 #[cfg(test)]
 mod tests {

@@ -201,8 +201,14 @@ impl FetchEnv {
 
     /// Reseeds the generator and resets: the same seed gives the same episode, bit for bit.
     pub fn reset_seeded(&mut self, seed: u64) -> Observation {
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.reseed(seed);
         self.reset()
+    }
+
+    /// Reseeds the generator that [`FetchEnv::reset`] and
+    /// [`FetchEnv::sample_initial_conditions`] draw from.
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 
     /// Resets with initial conditions drawn from the environment's generator.
@@ -217,7 +223,7 @@ impl FetchEnv {
     /// # Errors
     /// [`SimError::Scenario`] when a value is non-finite or the object is not on the table.
     pub fn reset_to(&mut self, conditions: &InitialConditions) -> Result<Observation, SimError> {
-        validate_conditions(conditions, self.task, self.scene.object)?;
+        validate_conditions(conditions, self.task)?;
         self.apply(conditions);
         Ok(self.observe())
     }
@@ -407,7 +413,7 @@ impl FetchEnv {
     }
 }
 
-fn validate_conditions(c: &InitialConditions, task: Task, object: Object) -> Result<(), SimError> {
+fn validate_conditions(c: &InitialConditions, task: Task) -> Result<(), SimError> {
     let finite = c.object_xy.iter().chain(&c.goal).chain([&c.object_yaw]).all(|v| v.is_finite());
     if !finite {
         return Err(SimError::Scenario("non-finite number in object_xy, object_yaw or goal".into()));
@@ -415,14 +421,11 @@ fn validate_conditions(c: &InitialConditions, task: Task, object: Object) -> Res
     if task == Task::GymV4 && c.object_yaw != 0.0 {
         return Err(SimError::Scenario("object_yaw is only valid for task `rotated`".into()));
     }
-    // The object's footprint (its bounding circle) must lie on the table top.
-    let [hx, hy, _] = object.half_size();
-    let r = (hx * hx + hy * hy).sqrt();
+    // The object rests on the table when its centre is over the table top.
     let [x, y] = c.object_xy;
-    if x - r < TABLE_X.0 || x + r > TABLE_X.1 || y - r < TABLE_Y.0 || y + r > TABLE_Y.1 {
+    if !(TABLE_X.0..=TABLE_X.1).contains(&x) || !(TABLE_Y.0..=TABLE_Y.1).contains(&y) {
         return Err(SimError::Scenario(format!(
-            "object at ({x}, {y}) is off the table (x in [{}, {}], y in [{}, {}] minus the \
-             object's {r:.3} m radius)",
+            "object at ({x}, {y}) is off the table (its centre must lie in x [{}, {}], y [{}, {}])",
             TABLE_X.0, TABLE_X.1, TABLE_Y.0, TABLE_Y.1
         )));
     }

@@ -25,6 +25,8 @@ pub enum SimError {
     NonFiniteAction { index: usize, value: f64 },
     #[error("the episode is over (truncated or faulted); call reset first")]
     EpisodeOver,
+    #[error("a worker thread panicked")]
+    WorkerPanicked,
     #[error("invalid scenario: {0}")]
     Scenario(String),
     #[error("{path}: {source}")]

@@ -7,6 +7,7 @@
 pub mod env;
 pub mod error;
 pub mod layout;
+pub mod rollout;
 pub mod scenario;
 pub mod scene;
 

@@ -1,0 +1,552 @@
+//! `Policy` (weights borrowed from a blob), `PolicyState` and the control step.
+
+use core::fmt;
+
+use crate::arch::{
+    ACTION_DIM, Behaviour, FEATURE_DIM, GRIPPER, Head, LOG_STD_MAX, LOG_STD_MIN, LSTM_GATES,
+    LSTM_HIDDEN, ModelKind, N_BEHAVIOURS, OBS_DIM, TENSORS,
+};
+use crate::blob::{self, BlobError, Precision};
+use crate::kernels::{self, Le32, QuantAct, elu, le, sigmoid, tanh};
+
+/// The hold-position action before any command is known: no motion, gripper command 0.
+pub const SAFE_ACTION: [f32; ACTION_DIM] = [0.0; ACTION_DIM];
+
+/// Hold position and keep the gripper where it was commanded last, so a grasped object is
+/// not dropped. A non-finite `last_gripper` becomes 0; others are clamped to `[-1, 1]`.
+pub fn safe_action(last_gripper: f32) -> [f32; ACTION_DIM] {
+    let g = if last_gripper.is_finite() { last_gripper.max(-1.0).min(1.0) } else { 0.0 };
+    let mut a = SAFE_ACTION;
+    a[GRIPPER] = g;
+    a
+}
+
+/// Everything that persists between control steps. Fixed size, `Copy`, no heap.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PolicyState {
+    /// LSTM hidden state.
+    pub h: [f32; LSTM_HIDDEN],
+    /// LSTM cell state.
+    pub c: [f32; LSTM_HIDDEN],
+    /// Behaviour chosen at the last step (deployed), or the one to run (behaviours-only).
+    pub behaviour: Behaviour,
+    /// Gripper command of the last successful step, for [`PolicyState::safe_action`].
+    pub last_gripper: f32,
+}
+
+impl PolicyState {
+    /// Zero LSTM state, behaviour [`Behaviour::Approach`], gripper command 0.
+    pub const fn new() -> Self {
+        PolicyState {
+            h: [0.0; LSTM_HIDDEN],
+            c: [0.0; LSTM_HIDDEN],
+            behaviour: Behaviour::Approach,
+            last_gripper: 0.0,
+        }
+    }
+
+    /// Back to [`PolicyState::new`], at the start of an episode.
+    pub fn reset(&mut self) {
+        *self = Self::new();
+    }
+
+    /// [`safe_action`] with this state's last gripper command.
+    pub fn safe_action(&self) -> [f32; ACTION_DIM] {
+        safe_action(self.last_gripper)
+    }
+}
+
+impl Default for PolicyState {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Result of one control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOut {
+    /// Action in `[-1, 1]⁵`: dx, dy, dz, dyaw, gripper.
+    pub action: [f32; ACTION_DIM],
+    /// Behaviour whose head produced the action; `None` for an end-to-end model.
+    pub behaviour: Option<Behaviour>,
+    /// Arbiter softmax over behaviours; one-hot for behaviours-only models, zeros for
+    /// end-to-end models.
+    pub probabilities: [f32; N_BEHAVIOURS],
+    /// Critic value estimate; only deployed models have one.
+    pub value: Option<f32>,
+}
+
+/// One head's outputs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeadOut {
+    /// Pre-tanh mean.
+    pub mean: [f32; ACTION_DIM],
+    /// Log-std, clamped to `[LOG_STD_MIN, LOG_STD_MAX]`.
+    pub log_std: [f32; ACTION_DIM],
+    /// `tanh(mean)`, or `tanh(mean + exp(log_std)·ε)` with noise ε.
+    pub action: [f32; ACTION_DIM],
+}
+
+/// Why a step was refused. The state is unchanged whenever one is returned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepError {
+    /// Input component `index` is NaN or infinite.
+    NonFiniteInput {
+        /// Component index.
+        index: usize,
+    },
+    /// Noise component `index` is NaN or infinite.
+    NonFiniteNoise {
+        /// Component index.
+        index: usize,
+    },
+    /// The network produced a NaN or infinity (extreme weights or state).
+    NonFiniteOutput,
+    /// The blob has no such head.
+    HeadMissing {
+        /// The head asked for.
+        head: Head,
+    },
+}
+
+impl fmt::Display for StepError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            StepError::NonFiniteInput { index } => write!(f, "input component {index} is not finite"),
+            StepError::NonFiniteNoise { index } => write!(f, "noise component {index} is not finite"),
+            StepError::NonFiniteOutput => f.write_str("network output is not finite"),
+            StepError::HeadMissing { head } => write!(f, "model has no {} head", head.name()),
+        }
+    }
+}
+
+impl core::error::Error for StepError {}
+
+#[derive(Clone, Copy, Debug)]
+enum Weights<'a> {
+    F32(&'a [Le32]),
+    I8 { w: &'a [u8], scale: &'a [Le32] },
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Linear<'a> {
+    w: Weights<'a>,
+    b: &'a [Le32],
+}
+
+impl Linear<'_> {
+    #[inline(always)]
+    fn apply<const C: usize, const ADD: bool>(&self, x: &[f32; C], xq: &QuantAct<C>, y: &mut [f32]) {
+        match self.w {
+            Weights::F32(w) => kernels::matvec_f32::<C, ADD>(w, self.b, x, y),
+            Weights::I8 { w, scale } => kernels::matvec_i8::<C, ADD>(w, scale, self.b, xq, y),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct GaussHead<'a> {
+    mean: Linear<'a>,
+    log_std: Linear<'a>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Arbiter<'a> {
+    ih: Linear<'a>,
+    hh: Linear<'a>,
+    actor: Linear<'a>,
+    critic: Linear<'a>,
+}
+
+/// A policy whose weights are borrowed, zero copy, from a validated blob.
+#[derive(Clone, Copy, Debug)]
+pub struct Policy<'a> {
+    kind: ModelKind,
+    precision: Precision,
+    crc: u32,
+    obs_clip: f32,
+    norm_mean: &'a [Le32],
+    norm_std: &'a [Le32],
+    features: [Linear<'a>; 2],
+    heads: [Option<GaussHead<'a>>; Head::COUNT],
+    arbiter: Option<Arbiter<'a>>,
+}
+
+// Positions in `arch::TENSORS`; a test below pins them to names.
+const NORM_MEAN: usize = 0;
+const NORM_STD: usize = 1;
+const FEATURES: [usize; 2] = [2, 4];
+const HEADS: usize = 6;
+const LSTM_IH: usize = 22;
+const LSTM_HH: usize = 23;
+const LSTM_B_IH: usize = 24;
+const LSTM_B_HH: usize = 25;
+const ACTOR: usize = 26;
+const CRITIC: usize = 28;
+
+impl<'a> Policy<'a> {
+    /// Validates `blob` and borrows its weights.
+    ///
+    /// Checks, in order: magic, version, CRC, header, that the tensor table is exactly the
+    /// layout of the header's kind and precision (names, order, shapes, dtypes, offsets,
+    /// lengths), and that every f32 is finite, every int8 scale positive and every
+    /// normaliser std positive. Cost is one pass over the blob; nothing is copied.
+    ///
+    /// # Errors
+    /// A [`BlobError`] naming the first problem found.
+    pub fn from_blob(blob: &'a [u8]) -> Result<Policy<'a>, BlobError> {
+        let raw = blob::parse(blob)?;
+        if !raw.crc_ok() {
+            return Err(BlobError::CrcMismatch { stored: raw.stored_crc, computed: raw.computed_crc });
+        }
+        let mut tensors: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
+        let mut scales: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
+        blob::validate(&raw, |entry, bytes| {
+            let slot = TENSORS.iter().position(|t| t.name == entry.spec.name);
+            let table = if entry.is_scale { &mut scales } else { &mut tensors };
+            if let Some(s) = slot.and_then(|i| table.get_mut(i)) {
+                *s = bytes;
+            }
+        })?;
+        let precision = raw.header.precision;
+        let f32s = |i: usize| tensors.get(i).map_or(&[][..], |b| b.as_chunks::<4>().0);
+        let linear = |i: usize| {
+            let w = match precision {
+                Precision::F32 => Weights::F32(f32s(i)),
+                Precision::Int8 => Weights::I8 {
+                    w: tensors.get(i).copied().unwrap_or(&[]),
+                    scale: scales.get(i).map_or(&[][..], |b| b.as_chunks::<4>().0),
+                },
+            };
+            Linear { w, b: f32s(i + 1) }
+        };
+        let kind = raw.header.kind;
+        let mut heads = [None; Head::COUNT];
+        for (slot, head) in heads.iter_mut().zip(Head::ALL) {
+            if kind.has_head(head) {
+                let base = HEADS + 4 * head.index();
+                *slot = Some(GaussHead { mean: linear(base), log_std: linear(base + 2) });
+            }
+        }
+        let arbiter = (kind == ModelKind::Deployed).then(|| Arbiter {
+            ih: Linear { b: f32s(LSTM_B_IH), ..linear(LSTM_IH) },
+            hh: Linear { b: f32s(LSTM_B_HH), ..linear(LSTM_HH) },
+            actor: linear(ACTOR),
+            critic: linear(CRITIC),
+        });
+        Ok(Policy {
+            kind,
+            precision,
+            crc: raw.stored_crc,
+            obs_clip: raw.header.obs_clip,
+            norm_mean: f32s(NORM_MEAN),
+            norm_std: f32s(NORM_STD),
+            features: [linear(FEATURES[0]), linear(FEATURES[1])],
+            heads,
+            arbiter,
+        })
+    }
+
+    /// Which parts the blob carries.
+    pub fn kind(&self) -> ModelKind {
+        self.kind
+    }
+
+    /// Weight precision.
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    /// The blob's CRC-32, a convenient identity for logs.
+    pub fn crc(&self) -> u32 {
+        self.crc
+    }
+
+    /// Clamp applied to normalised observations.
+    pub fn obs_clip(&self) -> f32 {
+        self.obs_clip
+    }
+
+    /// Whether `head` is present.
+    pub fn has_head(&self, head: Head) -> bool {
+        self.heads.get(head.index()).is_some_and(Option::is_some)
+    }
+
+    /// Runs one control step: features, arbiter (deployed models), the chosen head.
+    ///
+    /// Deployed models pick the behaviour by argmax of the actor (ties to the lower index);
+    /// behaviours-only models run `state.behaviour`; end-to-end models run their one head.
+    /// The action is `tanh(mean)`.
+    ///
+    /// # Errors
+    /// [`StepError::NonFiniteInput`] or [`StepError::NonFiniteOutput`]; `state` is then
+    /// unchanged and [`PolicyState::safe_action`] is the action to send.
+    pub fn step(&self, state: &mut PolicyState, obs: &[f32; OBS_DIM]) -> Result<StepOut, StepError> {
+        self.step_inner(state, obs, None)
+    }
+
+    /// [`Policy::step`] with exploration: the action is `tanh(mean + exp(log_std)·noise)`.
+    ///
+    /// # Errors
+    /// As [`Policy::step`], plus [`StepError::NonFiniteNoise`].
+    pub fn step_with_noise(
+        &self,
+        state: &mut PolicyState,
+        obs: &[f32; OBS_DIM],
+        noise: &[f32; ACTION_DIM],
+    ) -> Result<StepOut, StepError> {
+        self.step_inner(state, obs, Some(noise))
+    }
+
+    /// The 128 features of `obs` (normalised, clipped, two ELU layers).
+    ///
+    /// # Errors
+    /// [`StepError::NonFiniteInput`] or [`StepError::NonFiniteOutput`].
+    pub fn features(&self, obs: &[f32; OBS_DIM]) -> Result<[f32; FEATURE_DIM], StepError> {
+        check_finite(obs).map_err(|index| StepError::NonFiniteInput { index })?;
+        let f = self.features_of(obs);
+        check_finite(&f).map_err(|_| StepError::NonFiniteOutput)?;
+        Ok(f)
+    }
+
+    /// Runs one head on `obs` without the arbiter (for parity tests, and for driving a
+    /// behaviour directly).
+    ///
+    /// # Errors
+    /// [`StepError::HeadMissing`], non-finite input, noise or output.
+    pub fn head_action(
+        &self,
+        head: Head,
+        obs: &[f32; OBS_DIM],
+        noise: Option<&[f32; ACTION_DIM]>,
+    ) -> Result<HeadOut, StepError> {
+        let f = self.features(obs)?;
+        self.head_action_from_features(head, &f, noise)
+    }
+
+    /// Runs one head on precomputed features.
+    ///
+    /// # Errors
+    /// [`StepError::HeadMissing`], non-finite features, noise or output.
+    pub fn head_action_from_features(
+        &self,
+        head: Head,
+        features: &[f32; FEATURE_DIM],
+        noise: Option<&[f32; ACTION_DIM]>,
+    ) -> Result<HeadOut, StepError> {
+        check_finite(features).map_err(|index| StepError::NonFiniteInput { index })?;
+        if let Some(n) = noise {
+            check_finite(n).map_err(|index| StepError::NonFiniteNoise { index })?;
+        }
+        let h = self.head(head)?;
+        let fq = self.quantise(features);
+        let mut mean = [0.0f32; ACTION_DIM];
+        let mut log_std = [0.0f32; ACTION_DIM];
+        h.mean.apply::<FEATURE_DIM, false>(features, &fq, &mut mean);
+        h.log_std.apply::<FEATURE_DIM, false>(features, &fq, &mut log_std);
+        for l in &mut log_std {
+            *l = l.max(LOG_STD_MIN).min(LOG_STD_MAX);
+        }
+        let action = squash(&mean, &log_std, noise);
+        check_finite(&action).map_err(|_| StepError::NonFiniteOutput)?;
+        check_finite(&mean).map_err(|_| StepError::NonFiniteOutput)?;
+        Ok(HeadOut { mean, log_std, action })
+    }
+
+    fn head(&self, head: Head) -> Result<&GaussHead<'a>, StepError> {
+        self.heads.get(head.index()).and_then(Option::as_ref).ok_or(StepError::HeadMissing { head })
+    }
+
+    #[inline(always)]
+    fn quantise<const C: usize>(&self, x: &[f32; C]) -> QuantAct<C> {
+        match self.precision {
+            Precision::F32 => QuantAct::ZERO,
+            Precision::Int8 => QuantAct::new(x),
+        }
+    }
+
+    fn features_of(&self, obs: &[f32; OBS_DIM]) -> [f32; FEATURE_DIM] {
+        let mut n = [0.0f32; OBS_DIM];
+        let clip = self.obs_clip;
+        for (((d, &o), m), s) in n.iter_mut().zip(obs).zip(self.norm_mean).zip(self.norm_std) {
+            *d = ((o - le(m)) / le(s)).max(-clip).min(clip);
+        }
+        let [l0, l2] = &self.features;
+        let mut f1 = [0.0f32; FEATURE_DIM];
+        l0.apply::<OBS_DIM, false>(&n, &self.quantise(&n), &mut f1);
+        f1.iter_mut().for_each(|v| *v = elu(*v));
+        let mut f2 = [0.0f32; FEATURE_DIM];
+        l2.apply::<FEATURE_DIM, false>(&f1, &self.quantise(&f1), &mut f2);
+        f2.iter_mut().for_each(|v| *v = elu(*v));
+        f2
+    }
+
+    #[inline(always)]
+    fn step_inner(
+        &self,
+        state: &mut PolicyState,
+        obs: &[f32; OBS_DIM],
+        noise: Option<&[f32; ACTION_DIM]>,
+    ) -> Result<StepOut, StepError> {
+        check_finite(obs).map_err(|index| StepError::NonFiniteInput { index })?;
+        if let Some(n) = noise {
+            check_finite(n).map_err(|index| StepError::NonFiniteNoise { index })?;
+        }
+        let f = self.features_of(obs);
+        let fq = self.quantise(&f);
+        let mut next = *state;
+        let (behaviour, probabilities, value) = match (&self.arbiter, self.kind) {
+            (Some(arb), _) => {
+                let (b, p, v) = self.arbitrate(arb, &f, &fq, &mut next);
+                (Some(b), p, Some(v))
+            }
+            (None, ModelKind::EndToEnd) => (None, [0.0; N_BEHAVIOURS], None),
+            (None, _) => {
+                let mut p = [0.0; N_BEHAVIOURS];
+                if let Some(x) = p.get_mut(state.behaviour.index()) {
+                    *x = 1.0;
+                }
+                (Some(state.behaviour), p, None)
+            }
+        };
+        let head = behaviour.map_or(Head::EndToEnd, Behaviour::head);
+        let h = self.head(head)?;
+        let mut mean = [0.0f32; ACTION_DIM];
+        h.mean.apply::<FEATURE_DIM, false>(&f, &fq, &mut mean);
+        let mut log_std = [0.0f32; ACTION_DIM];
+        if noise.is_some() {
+            h.log_std.apply::<FEATURE_DIM, false>(&f, &fq, &mut log_std);
+            for l in &mut log_std {
+                *l = l.max(LOG_STD_MIN).min(LOG_STD_MAX);
+            }
+        }
+        let action = squash(&mean, &log_std, noise);
+        let finite = check_finite(&action).is_ok()
+            && check_finite(&probabilities).is_ok()
+            && value.is_none_or(f32::is_finite)
+            && check_finite(&next.h).is_ok()
+            && check_finite(&next.c).is_ok();
+        if !finite {
+            return Err(StepError::NonFiniteOutput);
+        }
+        if let Some(b) = behaviour {
+            next.behaviour = b;
+        }
+        next.last_gripper = action[GRIPPER];
+        *state = next;
+        Ok(StepOut { action, behaviour, probabilities, value })
+    }
+
+    /// LSTM cell update into `next`, then actor and critic on the new hidden state.
+    #[inline(always)]
+    fn arbitrate(
+        &self,
+        arb: &Arbiter<'_>,
+        f: &[f32; FEATURE_DIM],
+        fq: &QuantAct<FEATURE_DIM>,
+        next: &mut PolicyState,
+    ) -> (Behaviour, [f32; N_BEHAVIOURS], f32) {
+        let mut gates = [[0.0f32; LSTM_HIDDEN]; 4];
+        arb.ih.apply::<FEATURE_DIM, false>(f, fq, gates.as_flattened_mut());
+        arb.hh.apply::<LSTM_HIDDEN, true>(&next.h, &self.quantise(&next.h), gates.as_flattened_mut());
+        let [gi, gf, gg, go] = &gates;
+        for k in 0..LSTM_HIDDEN {
+            let c = sigmoid(gf[k]) * next.c[k] + sigmoid(gi[k]) * tanh(gg[k]);
+            next.c[k] = c;
+            next.h[k] = sigmoid(go[k]) * tanh(c);
+        }
+        let hq = self.quantise(&next.h);
+        let mut logits = [0.0f32; N_BEHAVIOURS];
+        arb.actor.apply::<LSTM_HIDDEN, false>(&next.h, &hq, &mut logits);
+        let mut value = [0.0f32; 1];
+        arb.critic.apply::<LSTM_HIDDEN, false>(&next.h, &hq, &mut value);
+        let (mut best, mut best_logit) = (Behaviour::Approach, logits[0]);
+        for (b, &l) in Behaviour::ALL.iter().zip(&logits) {
+            if l > best_logit {
+                (best, best_logit) = (*b, l);
+            }
+        }
+        let mut p = [0.0f32; N_BEHAVIOURS];
+        let mut sum = 0.0f32;
+        for (p, &l) in p.iter_mut().zip(&logits) {
+            *p = libm::expf(l - best_logit);
+            sum += *p;
+        }
+        p.iter_mut().for_each(|p| *p /= sum);
+        (best, p, value[0])
+    }
+}
+
+// Keep `LSTM_GATES` tied to the gate split above.
+const _: () = assert!(LSTM_GATES == 4 * LSTM_HIDDEN);
+
+#[inline(always)]
+fn squash(
+    mean: &[f32; ACTION_DIM],
+    log_std: &[f32; ACTION_DIM],
+    noise: Option<&[f32; ACTION_DIM]>,
+) -> [f32; ACTION_DIM] {
+    let mut a = [0.0f32; ACTION_DIM];
+    for (i, a) in a.iter_mut().enumerate() {
+        let eps = noise.map_or(0.0, |n| n[i]);
+        let m = mean[i];
+        *a = tanh(if noise.is_some() { m + libm::expf(log_std[i]) * eps } else { m });
+    }
+    a
+}
+
+/// Index of the first non-finite element.
+#[inline(always)]
+fn check_finite(x: &[f32]) -> Result<(), usize> {
+    match x.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(i),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tensor_positions_match_names() {
+        assert_eq!(TENSORS[NORM_MEAN].name, "normalizer.mean");
+        assert_eq!(TENSORS[NORM_STD].name, "normalizer.std");
+        assert_eq!(TENSORS[FEATURES[0]].name, "features.0.weight");
+        assert_eq!(TENSORS[FEATURES[1]].name, "features.2.weight");
+        for head in Head::ALL {
+            let base = HEADS + 4 * head.index();
+            assert_eq!(TENSORS[base].name, format_args_name(head, "mean.weight").as_str());
+            assert_eq!(TENSORS[base + 1].name, format_args_name(head, "mean.bias").as_str());
+            assert_eq!(TENSORS[base + 2].name, format_args_name(head, "log_std.weight").as_str());
+        }
+        assert_eq!(TENSORS[LSTM_IH].name, "arbiter.lstm.weight_ih");
+        assert_eq!(TENSORS[LSTM_HH].name, "arbiter.lstm.weight_hh");
+        assert_eq!(TENSORS[LSTM_B_IH].name, "arbiter.lstm.bias_ih");
+        assert_eq!(TENSORS[LSTM_B_HH].name, "arbiter.lstm.bias_hh");
+        assert_eq!(TENSORS[ACTOR].name, "arbiter.actor.weight");
+        assert_eq!(TENSORS[ACTOR + 1].name, "arbiter.actor.bias");
+        assert_eq!(TENSORS[CRITIC].name, "arbiter.critic.weight");
+        assert_eq!(TENSORS[CRITIC + 1].name, "arbiter.critic.bias");
+    }
+
+    fn format_args_name(head: Head, suffix: &str) -> heapless::String<64> {
+        let mut s = heapless::String::new();
+        for part in ["heads.", head.name(), ".", suffix] {
+            s.push_str(part).unwrap();
+        }
+        s
+    }
+
+    #[test]
+    fn safe_action_holds_position_and_keeps_gripper() {
+        assert_eq!(safe_action(-0.7), [0.0, 0.0, 0.0, 0.0, -0.7]);
+        assert_eq!(safe_action(3.0), [0.0, 0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(safe_action(f32::NAN), SAFE_ACTION);
+        let mut s = PolicyState::new();
+        s.last_gripper = 0.25;
+        assert_eq!(s.safe_action()[GRIPPER], 0.25);
+        s.reset();
+        assert_eq!(s, PolicyState::new());
+    }
+}

@@ -1,0 +1,108 @@
+//! Closed-loop episodes: any controller mapping the 28-float policy input to the five-float
+//! policy action, run in one environment or across threads.
+//!
+//! Episode `i` of a run always uses seed `episode_seeds[i]`, whichever thread runs it, so
+//! results do not depend on the thread count.
+
+use crate::env::{FetchEnv, InitialConditions, RewardKind, Task};
+use crate::error::SimError;
+use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
+use crate::scene::Scene;
+
+/// Something that drives the robot from observations.
+pub trait Controller {
+    /// Called at the start of every episode (clears recurrent state).
+    fn reset(&mut self) {}
+    /// The action for this policy input.
+    fn act(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN];
+}
+
+impl<F: FnMut(&[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN]> Controller for F {
+    fn act(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN] {
+        self(input)
+    }
+}
+
+/// What one episode did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeResult {
+    pub seed: u64,
+    pub initial: InitialConditions,
+    /// Success at the final step (gymnasium's convention for success rate).
+    pub success: bool,
+    /// First step at which the block was within the threshold of the goal.
+    pub first_success_step: Option<usize>,
+    pub steps: usize,
+    pub sim_fault: bool,
+}
+
+/// Runs one full episode (until truncation) from `seed`.
+pub fn run_episode(
+    env: &mut FetchEnv,
+    controller: &mut dyn Controller,
+    seed: u64,
+) -> Result<EpisodeResult, SimError> {
+    env.reseed(seed);
+    let initial = env.sample_initial_conditions();
+    let mut observation = env.reset_to(&initial)?;
+    controller.reset();
+    let mut first_success_step = None;
+    loop {
+        let action = controller.act(&observation.policy_input());
+        let action = env.task().from_policy_action(&action.map(f64::from));
+        let step = env.step(&action)?;
+        if step.is_success && first_success_step.is_none() {
+            first_success_step = Some(env.steps());
+        }
+        if step.truncated {
+            return Ok(EpisodeResult {
+                seed,
+                initial,
+                success: step.is_success && step.fault.is_none(),
+                first_success_step,
+                steps: env.steps(),
+                sim_fault: step.fault.is_some(),
+            });
+        }
+        observation = step.observation;
+    }
+}
+
+/// Runs one episode per seed on `threads` threads, each with its own environment over the
+/// shared scene and its own controller from `make_controller`. Results are in seed order.
+pub fn run_episodes<C, F>(
+    scene: &Scene,
+    task: Task,
+    seeds: &[u64],
+    threads: usize,
+    make_controller: F,
+) -> Result<Vec<EpisodeResult>, SimError>
+where
+    C: Controller,
+    F: Fn() -> C + Sync,
+{
+    let threads = threads.clamp(1, seeds.len().max(1));
+    let chunk = seeds.len().div_ceil(threads).max(1);
+    let results: Vec<Result<Vec<EpisodeResult>, SimError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = seeds
+            .chunks(chunk)
+            .map(|part| {
+                let make_controller = &make_controller;
+                s.spawn(move || {
+                    let mut env = FetchEnv::new(scene, task, RewardKind::Sparse)?;
+                    let mut controller = make_controller();
+                    part.iter().map(|&seed| run_episode(&mut env, &mut controller, seed)).collect()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err(SimError::WorkerPanicked)))
+            .collect()
+    });
+    let mut all = Vec::with_capacity(seeds.len());
+    for part in results {
+        all.extend(part?);
+    }
+    Ok(all)
+}

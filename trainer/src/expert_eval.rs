@@ -1,0 +1,89 @@
+//! Evaluating the expert: success rate, Wilson interval, and success by block-yaw bin.
+
+use serde::Serialize;
+use sim_harness::rollout::{self, EpisodeResult};
+use sim_harness::{Object, Scene, SimError, Task};
+
+use crate::expert::{Expert, ExpertConfig};
+use crate::stats::{episode_seed, wilson95};
+
+/// Number of bins of block misalignment reported.
+pub const YAW_BINS: usize = 6;
+
+/// `trainer expert` output (field names fixed by the issue).
+#[derive(Clone, Debug, Serialize)]
+pub struct ExpertReport {
+    pub task: String,
+    pub object: String,
+    pub yaw_alignment: bool,
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub ci95: [f64; 2],
+    pub sim_faults: usize,
+    pub mean_steps_to_success: Option<f64>,
+    /// Success by the block's initial misalignment with the gripper, folded by the block's
+    /// symmetry into [0, period/2] degrees.
+    pub by_yaw_bin: Vec<YawBin>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct YawBin {
+    pub misalignment_deg: [f64; 2],
+    pub episodes: usize,
+    pub success_rate: f64,
+}
+
+/// Runs the composed expert on `episodes` episodes seeded from `seed`.
+pub fn evaluate_expert(
+    task: Task,
+    object: Object,
+    episodes: usize,
+    seed: u64,
+    threads: usize,
+    align_yaw: bool,
+) -> Result<ExpertReport, SimError> {
+    let scene = Scene::load(object)?;
+    let config = ExpertConfig { align_yaw_enabled: align_yaw, ..ExpertConfig::default() };
+    let expert = Expert::new(object, scene.initial().height_offset, config);
+    let seeds: Vec<u64> = (0..episodes as u64).map(|i| episode_seed(seed, i)).collect();
+    let results = rollout::run_episodes(&scene, task, &seeds, threads, || {
+        move |input: &[f32; 28]| expert.act(input)
+    })?;
+    Ok(report(task, object, align_yaw, &results))
+}
+
+fn report(task: Task, object: Object, align_yaw: bool, results: &[EpisodeResult]) -> ExpertReport {
+    let n = results.len();
+    let successes = results.iter().filter(|r| r.success).count();
+    let steps: Vec<f64> =
+        results.iter().filter(|r| r.success).filter_map(|r| r.first_success_step).map(|s| s as f64).collect();
+    let period = object.yaw_period();
+    let width = period / 2.0 / YAW_BINS as f64;
+    let mut bins = vec![(0usize, 0usize); YAW_BINS];
+    for r in results {
+        let folded = r.initial.object_yaw.rem_euclid(period);
+        let misalignment = folded.min(period - folded);
+        let bin = ((misalignment / width) as usize).min(YAW_BINS - 1);
+        bins[bin].0 += 1;
+        bins[bin].1 += usize::from(r.success);
+    }
+    ExpertReport {
+        task: task.name().into(),
+        object: object.name().into(),
+        yaw_alignment: align_yaw,
+        episodes: n,
+        success_rate: if n == 0 { 0.0 } else { successes as f64 / n as f64 },
+        ci95: wilson95(successes, n),
+        sim_faults: results.iter().filter(|r| r.sim_fault).count(),
+        mean_steps_to_success: (!steps.is_empty()).then(|| steps.iter().sum::<f64>() / steps.len() as f64),
+        by_yaw_bin: bins
+            .iter()
+            .enumerate()
+            .map(|(i, &(count, ok))| YawBin {
+                misalignment_deg: [(i as f64 * width).to_degrees(), ((i + 1) as f64 * width).to_degrees()],
+                episodes: count,
+                success_rate: if count == 0 { 0.0 } else { ok as f64 / count as f64 },
+            })
+            .collect(),
+    }
+}

@@ -1,0 +1,44 @@
+//! Small statistics used in reports.
+
+/// Wilson score 95 % interval for `successes` out of `n` trials.
+pub fn wilson95(successes: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let n = n as f64;
+    let p = successes as f64 / n;
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * ((p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt()) / denom;
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// Mixes a run seed and an index into an independent episode seed (SplitMix64).
+pub fn episode_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_known_values() {
+        // 95 of 100: the textbook Wilson interval is [0.8883, 0.9785].
+        let [lo, hi] = wilson95(95, 100);
+        assert!((lo - 0.8883).abs() < 1e-3 && (hi - 0.9785).abs() < 1e-3, "{lo} {hi}");
+        let [lo, hi] = wilson95(100, 100);
+        assert!(hi == 1.0 && (lo - 0.9630).abs() < 1e-3, "{lo}");
+    }
+
+    #[test]
+    fn episode_seeds_differ_per_index_and_run() {
+        assert_ne!(episode_seed(1, 0), episode_seed(1, 1));
+        assert_ne!(episode_seed(1, 0), episode_seed(2, 0));
+        assert_eq!(episode_seed(7, 3), episode_seed(7, 3));
+    }
+}
