@@ -218,17 +218,20 @@ impl TensorSpec {
     /// Number of elements.
     pub const fn numel(&self) -> usize {
         let mut n = 1;
-        let mut i = 0;
-        while i < self.shape.len() {
-            n *= self.shape[i];
-            i += 1;
+        let mut rest = self.shape;
+        while let [first, tail @ ..] = rest {
+            n *= *first;
+            rest = tail;
         }
         n
     }
 
     /// Rows (output channels) of a weight, or the length of a vector.
     pub const fn rows(&self) -> usize {
-        self.shape[0]
+        match self.shape.first() {
+            Some(r) => *r,
+            None => 0,
+        }
     }
 }
 

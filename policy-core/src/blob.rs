@@ -250,20 +250,13 @@ struct Prefix {
     version: u16,
 }
 
-/// Parses magic, version and header, and computes the CRC, without checking the CRC or
-/// the tensor table.
-///
-/// # Errors
-/// [`BlobError::Truncated`], [`BlobError::BadMagic`], [`BlobError::UnsupportedVersion`]
-/// or [`BlobError::MalformedHeader`].
-pub fn parse(blob: &[u8]) -> Result<RawBlob<'_>, BlobError> {
+/// Checks magic and version; returns the body (everything before the CRC) and the stored CRC.
+fn split(blob: &[u8]) -> Result<(&[u8], u32), BlobError> {
     match blob.get(..MAGIC.len()) {
         Some(m) if m == MAGIC => {}
         Some(_) => return Err(BlobError::BadMagic),
         None => return Err(BlobError::Truncated),
     }
-    let split = blob.len().checked_sub(CRC_LEN).ok_or(BlobError::Truncated)?;
-    let (body, crc) = blob.split_at_checked(split).ok_or(BlobError::Truncated)?;
     let (prefix, _) = postcard::take_from_bytes::<Prefix>(blob).map_err(header_error)?;
     if prefix.magic != MAGIC {
         return Err(BlobError::BadMagic);
@@ -271,13 +264,42 @@ pub fn parse(blob: &[u8]) -> Result<RawBlob<'_>, BlobError> {
     if prefix.version != FORMAT_VERSION {
         return Err(BlobError::UnsupportedVersion { found: prefix.version });
     }
-    let stored_crc = match crc.first_chunk::<CRC_LEN>() {
-        Some(c) => u32::from_le_bytes(*c),
-        None => return Err(BlobError::Truncated),
-    };
-    let computed_crc = crc32(body);
-    let (header, data) = postcard::take_from_bytes::<Header<'_>>(body).map_err(header_error)?;
+    let split = blob.len().checked_sub(CRC_LEN).ok_or(BlobError::Truncated)?;
+    let (body, crc) = blob.split_at_checked(split).ok_or(BlobError::Truncated)?;
+    match crc.first_chunk::<CRC_LEN>() {
+        Some(c) => Ok((body, u32::from_le_bytes(*c))),
+        None => Err(BlobError::Truncated),
+    }
+}
+
+fn decode<'a>(body: &'a [u8], stored_crc: u32, computed_crc: u32) -> Result<RawBlob<'a>, BlobError> {
+    let (header, data) = postcard::take_from_bytes::<Header<'a>>(body).map_err(header_error)?;
     Ok(RawBlob { header, header_len: body.len() - data.len(), data, stored_crc, computed_crc })
+}
+
+/// Parses magic, version and header, and computes the CRC, without checking the CRC or
+/// the tensor table (for tools that show a damaged blob).
+///
+/// # Errors
+/// [`BlobError::Truncated`], [`BlobError::BadMagic`], [`BlobError::UnsupportedVersion`]
+/// or [`BlobError::MalformedHeader`].
+pub fn parse(blob: &[u8]) -> Result<RawBlob<'_>, BlobError> {
+    let (body, stored) = split(blob)?;
+    decode(body, stored, crc32(body))
+}
+
+/// As [`parse`], but a CRC mismatch is reported before the header is decoded, so damage
+/// anywhere reads as [`BlobError::CrcMismatch`] rather than as whatever it broke.
+///
+/// # Errors
+/// As [`parse`], plus [`BlobError::CrcMismatch`].
+pub fn parse_checked(blob: &[u8]) -> Result<RawBlob<'_>, BlobError> {
+    let (body, stored) = split(blob)?;
+    let computed = crc32(body);
+    if stored != computed {
+        return Err(BlobError::CrcMismatch { stored, computed });
+    }
+    decode(body, stored, computed)
 }
 
 /// One tensor of a blob layout: an architecture tensor, or the scale vector of an int8 weight.

@@ -51,34 +51,44 @@ fn sum_lanes(a: [f32; LANES]) -> f32 {
 
 /// Dot product of a row of int8 weights with i16 activations, exact in i32.
 ///
-/// |w| ≤ 128 and |q| ≤ 32767 bound each product by 2²², so rows of up to 512 columns cannot
-/// overflow; the wrapping operations only keep debug builds free of overflow checks.
+/// Full 16-column chunks first; a partial last chunk (28 = 16 + 12) is done as one more
+/// full chunk over the row's last 16 bytes against `last`, which holds the matching
+/// activations with the already-counted columns zeroed. Every row is then whole vectors,
+/// no scalar tail. |w| ≤ 128 and |q| ≤ 32767 bound each product by 2²², so rows of up to
+/// 512 columns cannot overflow; the wrapping operations only keep debug builds free of
+/// overflow checks.
 #[inline(always)]
-pub fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
-    let (rc, rt) = row.as_chunks::<LANES>();
-    let (xc, xt) = x.as_chunks::<LANES>();
+pub fn dot_i8(row: &[u8], x: &[i16], last: &[i16; LANES]) -> i32 {
+    let (rc, _) = row.as_chunks::<LANES>();
+    let (xc, _) = x.as_chunks::<LANES>();
     let mut acc = [0i32; LANES];
     for (w, v) in rc.iter().zip(xc) {
         for k in 0..LANES {
-            acc[k] = acc[k].wrapping_add(i32::from(w[k] as i8).wrapping_mul(i32::from(v[k])));
+            acc[k] = acc[k].wrapping_add((w[k] as i8 as i32).wrapping_mul(v[k] as i32));
         }
     }
-    let (rc4, rt4) = rt.as_chunks::<4>();
-    let (xc4, xt4) = xt.as_chunks::<4>();
-    let mut acc4 = [0i32; 4];
-    for (w, v) in rc4.iter().zip(xc4) {
-        for k in 0..4 {
-            acc4[k] = acc4[k].wrapping_add(i32::from(w[k] as i8).wrapping_mul(i32::from(v[k])));
+    if row.len() % LANES != 0 {
+        if let Some(w) = row.last_chunk::<LANES>() {
+            for k in 0..LANES {
+                acc[k] = acc[k].wrapping_add((w[k] as i8 as i32).wrapping_mul(last[k] as i32));
+            }
         }
     }
-    let mut s = 0i32;
-    for (&w, &v) in rt4.iter().zip(xt4) {
-        s = s.wrapping_add(i32::from(w as i8).wrapping_mul(i32::from(v)));
+    acc.iter().fold(0i32, |a, &b| a.wrapping_add(b))
+}
+
+/// The activations `dot_i8` pairs with a row's last 16 bytes when `C` is not a multiple
+/// of 16: the last 16 of `x`, with the ones already covered by full chunks set to 0.
+#[inline(always)]
+pub fn last_window<const C: usize>(x: &[i16; C]) -> [i16; LANES] {
+    let tail = C % LANES;
+    let mut last = [0i16; LANES];
+    if let Some(xl) = x.last_chunk::<LANES>() {
+        for (k, (d, s)) in last.iter_mut().zip(xl).enumerate() {
+            *d = if k >= LANES - tail { *s } else { 0 };
+        }
     }
-    for a in acc.into_iter().chain(acc4) {
-        s = s.wrapping_add(a);
-    }
-    s
+    last
 }
 
 /// Activations quantised to i16 with one scale for the whole vector.
@@ -114,7 +124,7 @@ impl<const C: usize> QuantAct<C> {
 }
 
 /// `y = W x + b` (or `y += W x + b` when `ADD`) with f32 weights, `W` row-major `[y.len()][C]`.
-#[inline(always)]
+#[inline(never)]
 pub fn matvec_f32<const C: usize, const ADD: bool>(
     w: &[Le32],
     b: &[Le32],
@@ -132,7 +142,10 @@ pub fn matvec_f32<const C: usize, const ADD: bool>(
 ///
 /// The integer dot product is exact; the scales of the row and of `x` are applied once per
 /// row, so the only rounding is the int8 weight grid and the i16 activation grid.
-#[inline(always)]
+///
+/// Kept out of line: inlined next to the quantiser, LLVM forwards the activations as i32
+/// and loses the i16×i16→i32 multiply-add pattern (`pmaddwd`), costing 4× the instructions.
+#[inline(never)]
 pub fn matvec_i8<const C: usize, const ADD: bool>(
     w: &[u8],
     scale: &[Le32],
@@ -140,9 +153,10 @@ pub fn matvec_i8<const C: usize, const ADD: bool>(
     x: &QuantAct<C>,
     y: &mut [f32],
 ) {
-    const { assert!(C > 0) };
+    const { assert!(C >= LANES) };
+    let last = last_window(&x.q);
     for (((yr, row), sr), br) in y.iter_mut().zip(w.chunks_exact(C)).zip(scale).zip(b) {
-        let acc = dot_i8(row, &x.q);
+        let acc = dot_i8(row, &x.q, &last);
         let v = le(br) + (le(sr) * x.scale) * acc as f32;
         *yr = if ADD { *yr + v } else { v };
     }
@@ -195,18 +209,36 @@ mod tests {
     }
 
     #[test]
-    fn dot_i8_is_exact_including_extremes() {
-        let mut w = [0u8; 40];
-        let mut x = [0i16; 40];
-        for i in 0..40 {
-            w[i] = (i as u8).wrapping_mul(37).wrapping_add(128);
-            x[i] = if i % 3 == 0 { i16::MAX } else { -(i as i16) * 800 };
+    fn matvec_i8_is_exact_for_every_supported_width() {
+        fn check<const C: usize>() {
+            let rows = 3;
+            let mut w = [0u8; 3 * 40];
+            let mut x = [0i16; C];
+            for (i, v) in w.iter_mut().enumerate() {
+                *v = (i as u8).wrapping_mul(37).wrapping_add(128);
+            }
+            w[0] = 0x80; // -128, the one value symmetric quantisation never writes
+            for (i, v) in x.iter_mut().enumerate() {
+                *v = if i % 3 == 0 { i16::MAX } else { -(i as i16) * 800 };
+            }
+            let q = QuantAct { q: x, scale: 1.0 };
+            let one = [1.0f32.to_le_bytes(); 3];
+            let zero = [0.0f32.to_le_bytes(); 3];
+            let mut y = [0.0f32; 3];
+            matvec_i8::<C, false>(&w[..rows * C], &one, &zero, &q, &mut y);
+            for r in 0..rows {
+                let naive: i64 = (0..C).map(|j| (w[r * C + j] as i8 as i64) * x[j] as i64).sum();
+                let rel = (y[r] as f64 - naive as f64).abs() / (naive as f64).abs().max(1.0);
+                assert!(rel < 1e-6, "C={C} row {r}: {} vs {naive}", y[r]);
+                let exact = dot_i8(&w[r * C..(r + 1) * C], &x, &last_window(&x));
+                assert_eq!(exact as i64, naive, "C={C} row {r}");
+            }
         }
-        w[0] = 0x80; // -128, the one value symmetric quantisation never writes
-        for n in 0..=40 {
-            let naive: i64 = w[..n].iter().zip(&x[..n]).map(|(&a, &b)| (a as i8 as i64) * b as i64).sum();
-            assert_eq!(dot_i8(&w[..n], &x[..n]) as i64, naive, "n={n}");
-        }
+        check::<16>();
+        check::<17>();
+        check::<28>();
+        check::<32>();
+        check::<40>();
     }
 
     #[test]

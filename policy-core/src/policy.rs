@@ -134,12 +134,59 @@ struct Linear<'a> {
     b: &'a [Le32],
 }
 
-impl Linear<'_> {
+impl<'a> Linear<'a> {
+    /// Rows `start..start + count` of a layer with `cols` inputs (empty if out of range,
+    /// which validation rules out).
+    fn rows(&self, start: usize, count: usize, cols: usize) -> Linear<'a> {
+        let (r0, r1) = (start, start + count);
+        let w = match self.w {
+            Weights::F32(w) => Weights::F32(w.get(r0 * cols..r1 * cols).unwrap_or(&[])),
+            Weights::I8 { w, scale } => Weights::I8 {
+                w: w.get(r0 * cols..r1 * cols).unwrap_or(&[]),
+                scale: scale.get(r0..r1).unwrap_or(&[]),
+            },
+        };
+        Linear { w, b: self.b.get(r0..r1).unwrap_or(&[]) }
+    }
+}
+
+/// The arithmetic of one precision: what a layer input looks like (f32 values, or values
+/// quantised once and shared by every layer that reads them) and how a layer applies.
+/// Monomorphising the step over it keeps int8 scratch out of f32 steps and vice versa.
+trait Kern {
+    type Act<const C: usize>;
+    fn act<const C: usize>(x: &[f32; C]) -> Self::Act<C>;
+    fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &Self::Act<C>, y: &mut [f32]);
+}
+
+struct F32K;
+struct I8K;
+
+impl Kern for F32K {
+    type Act<const C: usize> = [f32; C];
     #[inline(always)]
-    fn apply<const C: usize, const ADD: bool>(&self, x: &[f32; C], xq: &QuantAct<C>, y: &mut [f32]) {
-        match self.w {
-            Weights::F32(w) => kernels::matvec_f32::<C, ADD>(w, self.b, x, y),
-            Weights::I8 { w, scale } => kernels::matvec_i8::<C, ADD>(w, scale, self.b, xq, y),
+    fn act<const C: usize>(x: &[f32; C]) -> [f32; C] {
+        *x
+    }
+    #[inline(always)]
+    fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &[f32; C], y: &mut [f32]) {
+        // The other variant cannot occur: `from_blob` builds every layer of one precision.
+        if let Weights::F32(w) = l.w {
+            kernels::matvec_f32::<C, ADD>(w, l.b, x, y);
+        }
+    }
+}
+
+impl Kern for I8K {
+    type Act<const C: usize> = QuantAct<C>;
+    #[inline(always)]
+    fn act<const C: usize>(x: &[f32; C]) -> QuantAct<C> {
+        QuantAct::new(x)
+    }
+    #[inline(always)]
+    fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &QuantAct<C>, y: &mut [f32]) {
+        if let Weights::I8 { w, scale } = l.w {
+            kernels::matvec_i8::<C, ADD>(w, scale, l.b, x, y);
         }
     }
 }
@@ -195,10 +242,7 @@ impl<'a> Policy<'a> {
     /// # Errors
     /// A [`BlobError`] naming the first problem found.
     pub fn from_blob(blob: &'a [u8]) -> Result<Policy<'a>, BlobError> {
-        let raw = blob::parse(blob)?;
-        if !raw.crc_ok() {
-            return Err(BlobError::CrcMismatch { stored: raw.stored_crc, computed: raw.computed_crc });
-        }
+        let raw = blob::parse_checked(blob)?;
         let mut tensors: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
         let mut scales: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
         blob::validate(&raw, |entry, bytes| {
@@ -282,7 +326,10 @@ impl<'a> Policy<'a> {
     /// [`StepError::NonFiniteInput`] or [`StepError::NonFiniteOutput`]; `state` is then
     /// unchanged and [`PolicyState::safe_action`] is the action to send.
     pub fn step(&self, state: &mut PolicyState, obs: &[f32; OBS_DIM]) -> Result<StepOut, StepError> {
-        self.step_inner(state, obs, None)
+        match self.precision {
+            Precision::F32 => self.step_k::<F32K>(state, obs, None),
+            Precision::Int8 => self.step_k::<I8K>(state, obs, None),
+        }
     }
 
     /// [`Policy::step`] with exploration: the action is `tanh(mean + exp(log_std)·noise)`.
@@ -295,7 +342,10 @@ impl<'a> Policy<'a> {
         obs: &[f32; OBS_DIM],
         noise: &[f32; ACTION_DIM],
     ) -> Result<StepOut, StepError> {
-        self.step_inner(state, obs, Some(noise))
+        match self.precision {
+            Precision::F32 => self.step_k::<F32K>(state, obs, Some(noise)),
+            Precision::Int8 => self.step_k::<I8K>(state, obs, Some(noise)),
+        }
     }
 
     /// The 128 features of `obs` (normalised, clipped, two ELU layers).
@@ -304,7 +354,11 @@ impl<'a> Policy<'a> {
     /// [`StepError::NonFiniteInput`] or [`StepError::NonFiniteOutput`].
     pub fn features(&self, obs: &[f32; OBS_DIM]) -> Result<[f32; FEATURE_DIM], StepError> {
         check_finite(obs).map_err(|index| StepError::NonFiniteInput { index })?;
-        let f = self.features_of(obs);
+        let mut f = [0.0f32; FEATURE_DIM];
+        match self.precision {
+            Precision::F32 => self.features_into::<F32K>(obs, &mut f),
+            Precision::Int8 => self.features_into::<I8K>(obs, &mut f),
+        }
         check_finite(&f).map_err(|_| StepError::NonFiniteOutput)?;
         Ok(f)
     }
@@ -339,50 +393,49 @@ impl<'a> Policy<'a> {
             check_finite(n).map_err(|index| StepError::NonFiniteNoise { index })?;
         }
         let h = self.head(head)?;
-        let fq = self.quantise(features);
-        let mut mean = [0.0f32; ACTION_DIM];
-        let mut log_std = [0.0f32; ACTION_DIM];
-        h.mean.apply::<FEATURE_DIM, false>(features, &fq, &mut mean);
-        h.log_std.apply::<FEATURE_DIM, false>(features, &fq, &mut log_std);
-        for l in &mut log_std {
-            *l = l.max(LOG_STD_MIN).min(LOG_STD_MAX);
-        }
-        let action = squash(&mean, &log_std, noise);
-        check_finite(&action).map_err(|_| StepError::NonFiniteOutput)?;
-        check_finite(&mean).map_err(|_| StepError::NonFiniteOutput)?;
-        Ok(HeadOut { mean, log_std, action })
+        let out = match self.precision {
+            Precision::F32 => run_head::<F32K>(h, &F32K::act(features), noise, true),
+            Precision::Int8 => run_head::<I8K>(h, &I8K::act(features), noise, true),
+        };
+        check_finite(&out.action).map_err(|_| StepError::NonFiniteOutput)?;
+        check_finite(&out.mean).map_err(|_| StepError::NonFiniteOutput)?;
+        Ok(out)
     }
 
     fn head(&self, head: Head) -> Result<&GaussHead<'a>, StepError> {
         self.heads.get(head.index()).and_then(Option::as_ref).ok_or(StepError::HeadMissing { head })
     }
 
-    #[inline(always)]
-    fn quantise<const C: usize>(&self, x: &[f32; C]) -> QuantAct<C> {
-        match self.precision {
-            Precision::F32 => QuantAct::ZERO,
-            Precision::Int8 => QuantAct::new(x),
-        }
-    }
-
-    fn features_of(&self, obs: &[f32; OBS_DIM]) -> [f32; FEATURE_DIM] {
-        let mut n = [0.0f32; OBS_DIM];
-        let clip = self.obs_clip;
-        for (((d, &o), m), s) in n.iter_mut().zip(obs).zip(self.norm_mean).zip(self.norm_std) {
-            *d = ((o - le(m)) / le(s)).max(-clip).min(clip);
-        }
+    /// Normalise, clip, two ELU layers; `out` receives the features.
+    #[inline(never)]
+    fn features_into<K: Kern>(&self, obs: &[f32; OBS_DIM], out: &mut [f32; FEATURE_DIM]) {
         let [l0, l2] = &self.features;
-        let mut f1 = [0.0f32; FEATURE_DIM];
-        l0.apply::<OBS_DIM, false>(&n, &self.quantise(&n), &mut f1);
-        f1.iter_mut().for_each(|v| *v = elu(*v));
-        let mut f2 = [0.0f32; FEATURE_DIM];
-        l2.apply::<FEATURE_DIM, false>(&f1, &self.quantise(&f1), &mut f2);
-        f2.iter_mut().for_each(|v| *v = elu(*v));
-        f2
+        {
+            let mut n = [0.0f32; OBS_DIM];
+            let clip = self.obs_clip;
+            for (((d, &o), m), s) in n.iter_mut().zip(obs).zip(self.norm_mean).zip(self.norm_std) {
+                *d = ((o - le(m)) / le(s)).max(-clip).min(clip);
+            }
+            K::apply::<OBS_DIM, false>(l0, &K::act(&n), out);
+        }
+        out.iter_mut().for_each(|v| *v = elu(*v));
+        // The second layer reads its input from `a` and overwrites `out`: no second buffer.
+        let a = K::act(out);
+        K::apply::<FEATURE_DIM, false>(l2, &a, out);
+        out.iter_mut().for_each(|v| *v = elu(*v));
+    }
+
+    /// Features as the next layers read them; the f32 features die here.
+    #[inline(never)]
+    fn features_act<K: Kern>(&self, obs: &[f32; OBS_DIM]) -> Result<K::Act<FEATURE_DIM>, StepError> {
+        let mut f = [0.0f32; FEATURE_DIM];
+        self.features_into::<K>(obs, &mut f);
+        check_finite(&f).map_err(|_| StepError::NonFiniteOutput)?;
+        Ok(K::act(&f))
     }
 
     #[inline(always)]
-    fn step_inner(
+    fn step_k<K: Kern>(
         &self,
         state: &mut PolicyState,
         obs: &[f32; OBS_DIM],
@@ -392,12 +445,12 @@ impl<'a> Policy<'a> {
         if let Some(n) = noise {
             check_finite(n).map_err(|index| StepError::NonFiniteNoise { index })?;
         }
-        let f = self.features_of(obs);
-        let fq = self.quantise(&f);
-        let mut next = *state;
+        let fa = self.features_act::<K>(obs)?;
+        let mut h = state.h;
+        let mut c = state.c;
         let (behaviour, probabilities, value) = match (&self.arbiter, self.kind) {
             (Some(arb), _) => {
-                let (b, p, v) = self.arbitrate(arb, &f, &fq, &mut next);
+                let (b, p, v) = arbitrate::<K>(arb, &fa, &mut h, &mut c);
                 (Some(b), p, Some(v))
             }
             (None, ModelKind::EndToEnd) => (None, [0.0; N_BEHAVIOURS], None),
@@ -410,71 +463,97 @@ impl<'a> Policy<'a> {
             }
         };
         let head = behaviour.map_or(Head::EndToEnd, Behaviour::head);
-        let h = self.head(head)?;
-        let mut mean = [0.0f32; ACTION_DIM];
-        h.mean.apply::<FEATURE_DIM, false>(&f, &fq, &mut mean);
-        let mut log_std = [0.0f32; ACTION_DIM];
-        if noise.is_some() {
-            h.log_std.apply::<FEATURE_DIM, false>(&f, &fq, &mut log_std);
-            for l in &mut log_std {
-                *l = l.max(LOG_STD_MIN).min(LOG_STD_MAX);
-            }
-        }
-        let action = squash(&mean, &log_std, noise);
+        let out = run_head::<K>(self.head(head)?, &fa, noise, noise.is_some());
+        let action = out.action;
         let finite = check_finite(&action).is_ok()
             && check_finite(&probabilities).is_ok()
             && value.is_none_or(f32::is_finite)
-            && check_finite(&next.h).is_ok()
-            && check_finite(&next.c).is_ok();
+            && check_finite(&h).is_ok()
+            && check_finite(&c).is_ok();
         if !finite {
             return Err(StepError::NonFiniteOutput);
         }
+        state.h = h;
+        state.c = c;
         if let Some(b) = behaviour {
-            next.behaviour = b;
+            state.behaviour = b;
         }
-        next.last_gripper = action[GRIPPER];
-        *state = next;
+        state.last_gripper = action[GRIPPER];
         Ok(StepOut { action, behaviour, probabilities, value })
     }
+}
 
-    /// LSTM cell update into `next`, then actor and critic on the new hidden state.
-    #[inline(always)]
-    fn arbitrate(
-        &self,
-        arb: &Arbiter<'_>,
-        f: &[f32; FEATURE_DIM],
-        fq: &QuantAct<FEATURE_DIM>,
-        next: &mut PolicyState,
-    ) -> (Behaviour, [f32; N_BEHAVIOURS], f32) {
-        let mut gates = [[0.0f32; LSTM_HIDDEN]; 4];
-        arb.ih.apply::<FEATURE_DIM, false>(f, fq, gates.as_flattened_mut());
-        arb.hh.apply::<LSTM_HIDDEN, true>(&next.h, &self.quantise(&next.h), gates.as_flattened_mut());
-        let [gi, gf, gg, go] = &gates;
-        for k in 0..LSTM_HIDDEN {
-            let c = sigmoid(gf[k]) * next.c[k] + sigmoid(gi[k]) * tanh(gg[k]);
-            next.c[k] = c;
-            next.h[k] = sigmoid(go[k]) * tanh(c);
+/// Mean (and, when asked, log-std) of one head, and the squashed action.
+#[inline(always)]
+fn run_head<K: Kern>(
+    h: &GaussHead<'_>,
+    fa: &K::Act<FEATURE_DIM>,
+    noise: Option<&[f32; ACTION_DIM]>,
+    with_log_std: bool,
+) -> HeadOut {
+    let mut mean = [0.0f32; ACTION_DIM];
+    K::apply::<FEATURE_DIM, false>(&h.mean, fa, &mut mean);
+    let mut log_std = [0.0f32; ACTION_DIM];
+    if with_log_std {
+        K::apply::<FEATURE_DIM, false>(&h.log_std, fa, &mut log_std);
+        for l in &mut log_std {
+            *l = l.max(LOG_STD_MIN).min(LOG_STD_MAX);
         }
-        let hq = self.quantise(&next.h);
-        let mut logits = [0.0f32; N_BEHAVIOURS];
-        arb.actor.apply::<LSTM_HIDDEN, false>(&next.h, &hq, &mut logits);
-        let mut value = [0.0f32; 1];
-        arb.critic.apply::<LSTM_HIDDEN, false>(&next.h, &hq, &mut value);
-        let (mut best, mut best_logit) = (Behaviour::Approach, logits[0]);
-        for (b, &l) in Behaviour::ALL.iter().zip(&logits) {
-            if l > best_logit {
-                (best, best_logit) = (*b, l);
-            }
-        }
-        let mut p = [0.0f32; N_BEHAVIOURS];
-        let mut sum = 0.0f32;
-        for (p, &l) in p.iter_mut().zip(&logits) {
-            *p = libm::expf(l - best_logit);
-            sum += *p;
-        }
-        p.iter_mut().for_each(|p| *p /= sum);
-        (best, p, value[0])
     }
+    let action = squash(&mean, &log_std, noise);
+    HeadOut { mean, log_std, action }
+}
+
+/// LSTM cell update of `h`, `c` in place, then actor and critic on the new `h`.
+///
+/// Gates are computed in two halves (i, f then g, o: contiguous row ranges), so only 64
+/// gate values are live at once; the first half's results wait in `h` and `c`, which are
+/// the caller's copies and only reach the state if the whole step succeeds.
+#[inline(never)]
+fn arbitrate<K: Kern>(
+    arb: &Arbiter<'_>,
+    fa: &K::Act<FEATURE_DIM>,
+    h: &mut [f32; LSTM_HIDDEN],
+    c: &mut [f32; LSTM_HIDDEN],
+) -> (Behaviour, [f32; N_BEHAVIOURS], f32) {
+    const H: usize = LSTM_HIDDEN;
+    let ha = K::act(h);
+    let mut g = [[0.0f32; H]; 2];
+    // i, f: c ← σ(f)·c, h ← σ(i)
+    K::apply::<FEATURE_DIM, false>(&arb.ih.rows(0, 2 * H, FEATURE_DIM), fa, g.as_flattened_mut());
+    K::apply::<H, true>(&arb.hh.rows(0, 2 * H, H), &ha, g.as_flattened_mut());
+    let [gi, gf] = &g;
+    for k in 0..H {
+        c[k] *= sigmoid(gf[k]);
+        h[k] = sigmoid(gi[k]);
+    }
+    // g, o: c ← c + σ(i)·tanh(g), h ← σ(o)·tanh(c)
+    K::apply::<FEATURE_DIM, false>(&arb.ih.rows(2 * H, 2 * H, FEATURE_DIM), fa, g.as_flattened_mut());
+    K::apply::<H, true>(&arb.hh.rows(2 * H, 2 * H, H), &ha, g.as_flattened_mut());
+    let [gg, go] = &g;
+    for k in 0..H {
+        c[k] += h[k] * tanh(gg[k]);
+        h[k] = sigmoid(go[k]) * tanh(c[k]);
+    }
+    let hq = K::act(h);
+    let mut logits = [0.0f32; N_BEHAVIOURS];
+    K::apply::<H, false>(&arb.actor, &hq, &mut logits);
+    let mut value = [0.0f32; 1];
+    K::apply::<H, false>(&arb.critic, &hq, &mut value);
+    let (mut best, mut best_logit) = (Behaviour::Approach, logits[0]);
+    for (b, &l) in Behaviour::ALL.iter().zip(&logits) {
+        if l > best_logit {
+            (best, best_logit) = (*b, l);
+        }
+    }
+    let mut p = [0.0f32; N_BEHAVIOURS];
+    let mut sum = 0.0f32;
+    for (p, &l) in p.iter_mut().zip(&logits) {
+        *p = libm::expf(l - best_logit);
+        sum += *p;
+    }
+    p.iter_mut().for_each(|p| *p /= sum);
+    (best, p, value[0])
 }
 
 // Keep `LSTM_GATES` tied to the gate split above.

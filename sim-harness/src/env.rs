@@ -19,10 +19,11 @@ pub const DISTANCE_THRESHOLD: f64 = 0.05;
 /// Largest gripper displacement per control step, metres (action 1.0).
 pub const MAX_POS_STEP: f64 = 0.05;
 /// Largest change of the commanded gripper yaw per control step, radians (action 1.0).
-pub const MAX_YAW_STEP: f64 = 0.2;
+pub const MAX_YAW_STEP: f64 = 0.25;
 /// The commanded gripper yaw is clamped to ±this (radians). The parallel gripper is
-/// symmetric under a half turn, so ±π/2 reaches every block orientation.
-pub const YAW_LIMIT: f64 = PI / 2.0;
+/// symmetric under a half turn, so ±π/2 reaches every block orientation; the extra quarter
+/// turn leaves room for overshoot near ±π/2.
+pub const YAW_LIMIT: f64 = 0.75 * PI;
 /// Range of the initial object and goal offsets around the initial gripper position.
 const OBJ_RANGE: f64 = 0.15;
 const TARGET_RANGE: f64 = 0.15;
@@ -386,7 +387,7 @@ impl FetchEnv {
         let object_velr = mat_vec(&obj_jacr, qvel).map(|v| v * dt);
         let mut object_rot = mat2euler(&self.data.site_xmat()[ids.object_site]);
         if self.task == Task::Rotated {
-            object_rot[2] = wrap_angle(object_rot[2] - self.gripper_yaw());
+            object_rot[2] = fold_yaw(object_rot[2] - self.gripper_yaw(), self.scene.object.yaw_period());
         }
         let qpos = self.data.qpos();
         let [(r_q, r_v), (l_q, l_v)] = ids.fingers;
@@ -410,6 +411,20 @@ impl FetchEnv {
         for _ in 0..n {
             self.data.step();
         }
+    }
+
+    /// Copies the parts of `source`'s MuJoCo state selected by `spec` (`mjtState` bits, as
+    /// `mj_copyState` takes them) into `self`, reusing `self`'s buffers; the episode
+    /// bookkeeping is left alone. The benchmark uses it to time raw `mj_step`s from exactly
+    /// the state, controls and mocap targets a control step ran with.
+    ///
+    /// # Errors
+    /// [`SimError::Model`] when the two environments do not share a model.
+    ///
+    /// # Panics
+    /// When `spec` has a bit that is not an `mjtState` flag.
+    pub fn copy_mj_state_from(&mut self, source: &FetchEnv, spec: u32) -> Result<(), SimError> {
+        self.data.copy_state_from_data(&source.data, spec).map_err(|e| SimError::Model(e.to_string()))
     }
 }
 
@@ -462,6 +477,13 @@ pub fn mat2euler(m: &[f64; 9]) -> [f64; 3] {
 pub fn wrap_angle(a: f64) -> f64 {
     let w = (a + PI).rem_euclid(2.0 * PI) - PI;
     if w <= -PI { w + 2.0 * PI } else { w }
+}
+
+/// Reduces an angle by a rotational symmetry of `period` into (−period/2, period/2]: the
+/// smallest turn that aligns the gripper with an equivalent face of the block.
+pub fn fold_yaw(a: f64, period: f64) -> f64 {
+    let r = a.rem_euclid(period);
+    if r > period / 2.0 { r - period } else { r }
 }
 
 /// Rotation by `yaw` about the world z axis, as a (w, x, y, z) quaternion.

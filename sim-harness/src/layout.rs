@@ -23,8 +23,9 @@ pub const OBJECT_REL_POS: Range<usize> = 6..9;
 /// Finger joint positions (right, left).
 pub const GRIPPER_STATE: Range<usize> = 9..11;
 /// Block rotation, gymnasium's Euler convention. In `rotated` the z component (index 13)
-/// is the block's yaw relative to the gripper's yaw, wrapped to (-π, π], so that a reactive
-/// policy can close the yaw loop from the observation alone.
+/// is the block's yaw relative to the gripper's yaw, reduced by the block's rotational
+/// symmetry (cube: (−π/4, π/4], bar: (−π/2, π/2]), so that a reactive policy can close the
+/// yaw loop from the observation alone: it is the turn that aligns the fingers.
 pub const OBJECT_ROT: Range<usize> = 11..14;
 /// Index of the block's (relative, in `rotated`) yaw.
 pub const OBJECT_YAW: usize = 13;

@@ -6,7 +6,10 @@
 
 pub mod env;
 pub mod error;
+pub mod faults;
 pub mod layout;
+pub mod link;
+pub mod parity;
 pub mod rollout;
 pub mod scenario;
 pub mod scene;

@@ -3,12 +3,20 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+use sim_harness::faults::{self, FaultKind, RunConfig, RunError};
+use sim_harness::link::{ControllerSpec, LinkOptions};
+use sim_harness::parity::{self, ParityConfig, Thresholds};
 use sim_harness::scenario::{self, Scenario};
-use sim_harness::{FetchEnv, Object, RewardKind, SimError, Task};
+use sim_harness::{FetchEnv, Object, RewardKind, Scene, SimError, Task};
 
 #[derive(Parser)]
-#[command(name = "sim-harness", about = "MuJoCo Fetch pick-and-place simulator tools")]
+#[command(
+    name = "sim-harness",
+    about = "MuJoCo Fetch pick-and-place simulator tools"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -30,27 +38,248 @@ enum Command {
         #[arg(long)]
         dense: bool,
     },
+    /// Closed-loop parity of a candidate blob against an f32 reference blob on the same
+    /// seeds; writes parity.json and exits with status 2 when a threshold is missed.
+    Parity {
+        /// Candidate blob (usually policy-int8.blob).
+        #[arg(long)]
+        blob: PathBuf,
+        /// Reference blob; must be f32 (policy-f32.blob).
+        #[arg(long)]
+        reference: PathBuf,
+        #[arg(long, default_value_t = 1000)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+        /// Largest allowed |candidate − reference| success, percentage points.
+        #[arg(long, default_value_t = 1.0)]
+        max_delta_pp: f64,
+        /// Smallest allowed share of open-loop steps with the same behaviour.
+        #[arg(long, default_value_t = 0.995)]
+        min_agreement: f64,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Sweep fault levels (noise, dropped frames, corrupted bytes, added latency); writes
+    /// faults.csv, faults.json and faults.svg under --out.
+    Faults {
+        #[arg(long)]
+        blob: PathBuf,
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Observation noise σ levels.
+        #[arg(long, value_delimiter = ',')]
+        noise: Option<Vec<f64>>,
+        /// Dropped-frame probabilities.
+        #[arg(long, value_delimiter = ',')]
+        drop: Option<Vec<f64>>,
+        /// Corrupted-frame probabilities.
+        #[arg(long, value_delimiter = ',')]
+        corrupt: Option<Vec<f64>>,
+        /// Added latency levels, control steps.
+        #[arg(long, value_delimiter = ',')]
+        latency: Option<Vec<f64>>,
+        /// Seed of the fault draws (default: --seed).
+        #[arg(long)]
+        fault_seed: Option<u64>,
+        #[command(flatten)]
+        run: RunArgs,
+    },
 }
 
-fn run(cli: Cli) -> Result<(), SimError> {
+/// Options shared by closed-loop commands.
+#[derive(Args)]
+struct RunArgs {
+    #[arg(long, default_value = "rotated")]
+    task: String,
+    #[arg(long, default_value = "cube")]
+    object: String,
+    /// inproc | loopback | exec:<command> | serial:<path>. Default: inproc for parity,
+    /// loopback for faults.
+    #[arg(long)]
+    controller: Option<String>,
+    /// Reply deadline per control step, milliseconds (wall clock).
+    #[arg(long, default_value_t = 200)]
+    deadline_ms: u64,
+    /// Worker threads (each with its own link; serial uses one).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+}
+
+impl RunArgs {
+    fn controller(&self, default: &str) -> Result<ControllerSpec, RunError> {
+        Ok(self.controller.as_deref().unwrap_or(default).parse()?)
+    }
+
+    fn link(&self) -> LinkOptions {
+        LinkOptions {
+            deadline: Duration::from_millis(self.deadline_ms),
+            ..LinkOptions::default()
+        }
+    }
+
+    fn scene(&self) -> Result<(Task, Scene), RunError> {
+        let task: Task = self.task.parse()?;
+        let object: Object = self.object.parse()?;
+        Ok((task, Scene::load(object)?))
+    }
+}
+
+fn write(path: &std::path::Path, text: &str) -> Result<(), RunError> {
+    Ok(scenario::write_atomically(path, text.as_bytes())?)
+}
+
+fn parity_cmd(cmd: Command) -> Result<ExitCode, RunError> {
+    let Command::Parity {
+        blob,
+        reference,
+        episodes,
+        seed,
+        out,
+        max_delta_pp,
+        min_agreement,
+        run,
+    } = cmd
+    else {
+        return Ok(ExitCode::FAILURE);
+    };
+    let candidate = faults::read_blob(&blob)?;
+    let reference = faults::read_blob(&reference)?;
+    let controller = run.controller("inproc")?;
+    let (task, scene) = run.scene()?;
+    let cfg = ParityConfig {
+        scene: &scene,
+        task,
+        candidate: &candidate,
+        reference: &reference,
+        controller: &controller,
+        link: run.link(),
+        threads: run.threads,
+        thresholds: Thresholds {
+            max_delta_pp,
+            min_agreement,
+        },
+    };
+    let report = parity::run(&cfg, seed, &faults::episode_seeds(seed, episodes))?;
+    let json =
+        serde_json::to_string_pretty(&report).map_err(|e| RunError::Invalid(e.to_string()))?;
+    write(&out, &(json + "\n"))?;
+    eprintln!(
+        "parity: {} episodes, reference {:.1} %, candidate {:.1} % ({:+.2} pp), agreement {:.4}, \
+         max |action err| {:.2e}, latency p50/p99 {:?}/{:?} us; wrote {}",
+        report.episodes,
+        100.0 * report.reference_success,
+        100.0 * report.candidate_success,
+        report.success_delta_pp,
+        report.behaviour_agreement,
+        report.action_abs_err.max,
+        report.latency.and_then(|l| l.p50_us),
+        report.latency.and_then(|l| l.p99_us),
+        out.display()
+    );
+    for f in &report.failures {
+        eprintln!("parity: FAILED: {f}");
+    }
+    Ok(if report.passed {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    })
+}
+
+fn faults_cmd(cmd: Command) -> Result<ExitCode, RunError> {
+    let Command::Faults {
+        blob,
+        episodes,
+        seed,
+        out,
+        noise,
+        drop,
+        corrupt,
+        latency,
+        fault_seed,
+        run,
+    } = cmd
+    else {
+        return Ok(ExitCode::FAILURE);
+    };
+    let blob = faults::read_blob(&blob)?;
+    let controller = run.controller("loopback")?;
+    let (task, scene) = run.scene()?;
+    let cfg = RunConfig {
+        scene: &scene,
+        task,
+        blob: &blob,
+        controller: &controller,
+        link: run.link(),
+        faults: faults::Faults::default(),
+        fault_seed: fault_seed.unwrap_or(seed),
+        threads: run.threads,
+    };
+    let levels: Vec<(FaultKind, Vec<f64>)> = [
+        (FaultKind::Noise, noise),
+        (FaultKind::Drop, drop),
+        (FaultKind::Corrupt, corrupt),
+        (FaultKind::Latency, latency),
+    ]
+    .into_iter()
+    .map(|(k, l)| (k, l.unwrap_or_else(|| k.default_levels())))
+    .collect();
+    let rows = faults::sweep(&cfg, &faults::episode_seeds(seed, episodes), &levels)?;
+    std::fs::create_dir_all(&out).map_err(|source| SimError::Io {
+        path: out.clone(),
+        source,
+    })?;
+    write(&out.join("faults.csv"), &faults::to_csv(&rows))?;
+    let json = serde_json::to_string_pretty(&rows).map_err(|e| RunError::Invalid(e.to_string()))?;
+    write(&out.join("faults.json"), &(json + "\n"))?;
+    write(&out.join("faults.svg"), &faults::to_svg(&rows))?;
+    eprintln!(
+        "faults: {} rows; wrote faults.csv, faults.json, faults.svg to {}",
+        rows.len(),
+        out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run(cli: Cli) -> Result<ExitCode, RunError> {
     match cli.command {
-        Command::Replay { task, object, scenario, out, dense } => {
+        cmd @ Command::Parity { .. } => parity_cmd(cmd),
+        cmd @ Command::Faults { .. } => faults_cmd(cmd),
+        Command::Replay {
+            task,
+            object,
+            scenario,
+            out,
+            dense,
+        } => {
             let task: Task = task.parse()?;
             let object: Object = object.parse()?;
             let scenario = Scenario::load(&scenario, task)?;
-            let reward = if dense { RewardKind::Dense } else { RewardKind::Sparse };
+            let reward = if dense {
+                RewardKind::Dense
+            } else {
+                RewardKind::Sparse
+            };
             let mut env = FetchEnv::load(task, object, reward)?;
             let lines = scenario::replay(&mut env, &scenario)?;
             scenario::write_jsonl(&out, &lines)?;
             eprintln!("wrote {} lines to {}", lines.len(), out.display());
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
     }
 }
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("sim-harness: error: {e}");
             ExitCode::FAILURE

@@ -150,13 +150,10 @@ impl Expert {
         }
     }
 
-    /// Precondition of `behaviour`: choosing it makes sense in this state.
+    /// Precondition of `behaviour`: it is the behaviour this state calls for. Exactly one
+    /// behaviour's precondition holds in every state (the one [`Expert::phase`] returns).
     pub fn precondition(&self, behaviour: Behaviour, input: &Input) -> bool {
-        match behaviour {
-            Behaviour::Approach => !self.holding(input),
-            Behaviour::Grasp => self.aligned_above(input) || self.holding(input),
-            Behaviour::Retract => self.lifted(input),
-        }
+        self.phase(input) == behaviour
     }
 
     /// The composed controller's action.

@@ -52,7 +52,8 @@ pub fn evaluate_expert(
     Ok(report(task, object, align_yaw, &results))
 }
 
-fn report(task: Task, object: Object, align_yaw: bool, results: &[EpisodeResult]) -> ExpertReport {
+/// Summarises episode results, with success by block-misalignment bin.
+pub fn report(task: Task, object: Object, align_yaw: bool, results: &[EpisodeResult]) -> ExpertReport {
     let n = results.len();
     let successes = results.iter().filter(|r| r.success).count();
     let steps: Vec<f64> =

@@ -1,6 +1,12 @@
 //! trainer: the hand-engineered expert behaviours, behaviour cloning of reactive behaviours,
 //! and the choreographer that sequences them.
 
+pub mod a3c;
+pub mod bc;
 pub mod expert;
+pub mod evaluate;
 pub mod expert_eval;
+pub mod model;
+pub mod plot;
+pub mod run;
 pub mod stats;

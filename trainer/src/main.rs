@@ -6,7 +6,10 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Task};
+use trainer::a3c::{A3cConfig, Reward, Schedule};
+use trainer::bc::{BcConfig, Strategy};
 use trainer::expert_eval::evaluate_expert;
+use trainer::run::{RunConfig, run_all};
 
 #[derive(Parser)]
 #[command(name = "trainer", about = "subsume trainer: experts, behaviour cloning, choreographer")]
@@ -33,8 +36,52 @@ struct Common {
     out: Option<PathBuf>,
 }
 
+#[derive(Args)]
+struct Train {
+    #[command(flatten)]
+    common: Common,
+    #[arg(long, value_enum, default_value = "separate-freeze")]
+    strategy: Strategy,
+    #[arg(long, value_enum, default_value = "dense")]
+    reward: Reward,
+    /// When the arbiter decides.
+    #[arg(long, value_enum, default_value = "every-step")]
+    schedule: Schedule,
+    /// Episode budget of each behaviour-cloning stage.
+    #[arg(long, default_value_t = BcConfig::default().stage_budget)]
+    stage_budget: usize,
+    /// Episode budget of the choreographer.
+    #[arg(long, default_value_t = A3cConfig::default().budget)]
+    choreographer_budget: usize,
+    /// Periodic deterministic evaluation every this many training episodes (0: off).
+    #[arg(long, default_value_t = 100)]
+    eval_every: usize,
+    #[arg(long, default_value_t = 50)]
+    periodic_eval_episodes: usize,
+    #[arg(long, default_value_t = 1000)]
+    eval_episodes: usize,
+    /// Run directory.
+    #[arg(long = "run-dir", default_value = "runs/latest")]
+    run_dir: PathBuf,
+}
+
 #[derive(Subcommand)]
 enum Command {
+    /// Everything: behaviours, choreographer, export, final evaluation.
+    All(Train),
+    /// Evaluate an exported policy blob (deterministic, evaluation seeds).
+    Eval {
+        #[command(flatten)]
+        common: Common,
+        #[arg(long)]
+        blob: PathBuf,
+        #[arg(long, default_value_t = 1000)]
+        episodes: usize,
+        /// Who picks the active head: `arbiter` (deployed blobs), `expert` (the expert's
+        /// phase logic over the learnt heads), or a head name (`end_to_end`, `approach`, ...).
+        #[arg(long, default_value = "auto")]
+        sequencing: String,
+    },
     /// Run the hand-engineered expert and report its success rate.
     Expert {
         #[command(flatten)]
@@ -53,6 +100,89 @@ fn threads(requested: Option<usize>) -> usize {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::All(train) => {
+            let threads = threads(train.common.threads);
+            let bc = BcConfig { stage_budget: train.stage_budget, ..BcConfig::default() };
+            let a3c = A3cConfig {
+                budget: train.choreographer_budget,
+                reward: train.reward,
+                schedule: train.schedule,
+                ..A3cConfig::default()
+            };
+            let config = RunConfig {
+                task: train.common.task,
+                object: train.common.object,
+                strategy: train.strategy,
+                reward: train.reward,
+                seed: train.common.seed,
+                threads,
+                bc,
+                a3c,
+                eval_every: train.eval_every,
+                periodic_eval_episodes: train.periodic_eval_episodes,
+                final_eval_episodes: train.eval_episodes,
+                out: train.run_dir.clone(),
+            };
+            let summary = run_all(&config)?;
+            println!("{}", serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?);
+            Ok(())
+        }
+        Command::Eval { common, blob, episodes, sequencing } => {
+            let bytes = std::fs::read(&blob).map_err(|e| format!("{}: {e}", blob.display()))?;
+            let policy = policy_core::Policy::from_blob(&bytes)
+                .map_err(|e| format!("{} is not a valid policy blob: {e:?}", blob.display()))?;
+            let scene = sim_harness::Scene::load(common.object).map_err(|e| e.to_string())?;
+            let expert = trainer::expert::Expert::new(
+                common.object,
+                scene.initial().height_offset,
+                trainer::expert::ExpertConfig::default(),
+            );
+            use policy_core::arch::{Head, ModelKind};
+            use trainer::evaluate::Sequencing;
+            let sequencing = match sequencing.as_str() {
+                "auto" => match policy.kind() {
+                    ModelKind::Deployed => Sequencing::Arbiter,
+                    ModelKind::EndToEnd => Sequencing::Head(Head::EndToEnd),
+                    ModelKind::Behaviours => Sequencing::Expert(expert),
+                },
+                "arbiter" => Sequencing::Arbiter,
+                "expert" => Sequencing::Expert(expert),
+                name => Sequencing::Head(Head::from_name(name).ok_or_else(|| {
+                    format!("unknown sequencing `{name}` (auto, arbiter, expert, or a head name)")
+                })?),
+            };
+            let results = trainer::evaluate::run_blob(
+                &scene,
+                common.task,
+                &bytes,
+                sequencing,
+                common.seed,
+                episodes,
+                0,
+                threads(common.threads),
+            )?;
+            let report = trainer::expert_eval::report(common.task, common.object, true, &results);
+            println!(
+                "{}: {:.1} % success over {} episodes (95 % CI {:.1}–{:.1} %), {} sim faults",
+                blob.display(),
+                100.0 * report.success_rate,
+                report.episodes,
+                100.0 * report.ci95[0],
+                100.0 * report.ci95[1],
+                report.sim_faults
+            );
+            for bin in &report.by_yaw_bin {
+                println!(
+                    "  misalignment {:>4.1}–{:>4.1}°: {:>5.1} % of {}",
+                    bin.misalignment_deg[0], bin.misalignment_deg[1], 100.0 * bin.success_rate, bin.episodes
+                );
+            }
+            if let Some(path) = common.out {
+                let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+                write_atomically(&path, format!("{json}\n").as_bytes()).map_err(|e| e.to_string())?;
+            }
+            Ok(())
+        }
         Command::Expert { common, episodes, no_yaw } => {
             let report = evaluate_expert(
                 common.task,

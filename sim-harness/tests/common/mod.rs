@@ -41,18 +41,33 @@ pub fn env(task: Task, object: Object) -> FetchEnv {
 /// `n` actions for `task` drawn uniformly from [-1.2, 1.2] (so clipping is exercised).
 pub fn random_actions(task: Task, n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..n).map(|_| (0..task.action_len()).map(|_| rng.random_range(-1.2..1.2)).collect()).collect()
+    (0..n)
+        .map(|_| {
+            (0..task.action_len())
+                .map(|_| rng.random_range(-1.2..1.2))
+                .collect()
+        })
+        .collect()
 }
 
 /// The bit patterns of everything an observation holds.
 pub fn obs_bits(o: &Observation) -> Vec<u64> {
-    o.observation.iter().chain(&o.achieved_goal).chain(&o.desired_goal).map(|v| v.to_bits()).collect()
+    o.observation
+        .iter()
+        .chain(&o.achieved_goal)
+        .chain(&o.desired_goal)
+        .map(|v| v.to_bits())
+        .collect()
 }
 
 /// The bit patterns of a step's observation, reward and flags.
 pub fn step_bits(s: &Step) -> Vec<u64> {
     let mut bits = obs_bits(&s.observation);
-    bits.extend([s.reward.to_bits(), u64::from(s.is_success), u64::from(s.truncated)]);
+    bits.extend([
+        s.reward.to_bits(),
+        u64::from(s.is_success),
+        u64::from(s.truncated),
+    ]);
     bits.push(u64::from(s.fault.is_some()));
     bits
 }
@@ -68,5 +83,8 @@ pub fn rollout_bits(env: &mut FetchEnv, seed: u64, actions: &[Vec<f64>]) -> Vec<
 
 pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len(), "length mismatch");
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }

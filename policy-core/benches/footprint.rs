@@ -1,0 +1,106 @@
+//! Memory footprint: state and policy sizes, blob sizes, and the stack `step` uses,
+//! measured by painting. Exits non-zero if a budget is exceeded.
+//!
+//! `cargo bench -p policy-core --bench footprint`
+
+use std::hint::black_box;
+use std::mem::size_of;
+
+use policy_core::{Head, OBS_DIM, Policy, PolicyState, StepOut};
+
+const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/");
+/// Budget for `size_of::<PolicyState>()` plus the stack of one step.
+const STATE_PLUS_SCRATCH_BUDGET: usize = 2048;
+/// Budget for the deployed int8 blob (flash).
+const INT8_BLOB_BUDGET: usize = 56 * 1024;
+
+const PAINT: usize = 32 * 1024;
+const MARGIN: usize = 256;
+const COLOUR: u8 = 0xA5;
+
+/// Bytes of stack below this frame that `f` touched: paint a region below the current stack
+/// pointer, run `f`, find the lowest byte that changed.
+#[inline(never)]
+fn stack_used(f: &dyn Fn()) -> usize {
+    let marker = 0u8;
+    let top = black_box(&marker) as *const u8 as usize - MARGIN;
+    let bottom = top - PAINT;
+    for a in bottom..top {
+        // SAFETY: [bottom, top) lies inside this thread's 1 MiB stack (spawned below), below
+        // every live frame; nothing else uses it while we paint and read it back.
+        unsafe { std::ptr::write_volatile(a as *mut u8, COLOUR) };
+    }
+    f();
+    let mut lowest = top;
+    for a in bottom..top {
+        // SAFETY: as above.
+        if unsafe { std::ptr::read_volatile(a as *const u8) } != COLOUR {
+            lowest = a;
+            break;
+        }
+    }
+    top + MARGIN - lowest
+}
+
+fn on_big_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+    std::thread::Builder::new().stack_size(1 << 20).spawn(f).unwrap().join().unwrap()
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; ignore arguments.
+    let mut ok = true;
+    println!("size_of::<PolicyState>() = {} B", size_of::<PolicyState>());
+    println!("size_of::<Policy>()      = {} B (borrowed views into the blob; can live in a static)", size_of::<Policy<'static>>());
+    println!("size_of::<StepOut>()     = {} B", size_of::<StepOut>());
+
+    for name in ["deployed-int8", "deployed-f32", "behaviours-int8", "end_to_end-int8", "end_to_end-f32"] {
+        let len = std::fs::metadata(format!("{DATA}{name}.blob")).unwrap().len() as usize;
+        let note = if name == "deployed-int8" {
+            let pass = len <= INT8_BLOB_BUDGET;
+            ok &= pass;
+            format!("  (budget {INT8_BLOB_BUDGET} B: {})", if pass { "ok" } else { "EXCEEDED" })
+        } else {
+            String::new()
+        };
+        println!("blob {name:<16} {len:>7} B = {:>6.1} KiB{note}", len as f64 / 1024.0);
+    }
+
+    for name in ["deployed-int8", "deployed-f32"] {
+        let (baseline, step, noisy, load) = on_big_stack(move || {
+            let blob: &'static [u8] = Box::leak(std::fs::read(format!("{DATA}{name}.blob")).unwrap().into_boxed_slice());
+            let policy = Policy::from_blob(blob).unwrap();
+            let obs = [0.3f32; OBS_DIM];
+            let baseline = stack_used(&|| {
+                black_box(());
+            });
+            let step = stack_used(&|| {
+                let mut s = PolicyState::new();
+                black_box(policy.step(black_box(&mut s), black_box(&obs)).ok());
+            });
+            let noisy = stack_used(&|| {
+                let mut s = PolicyState::new();
+                black_box(policy.step_with_noise(black_box(&mut s), black_box(&obs), &[0.5; 5]).ok());
+                black_box(policy.head_action(Head::Grasp, black_box(&obs), Some(&[0.5; 5])).ok());
+            });
+            let load = stack_used(&|| {
+                black_box(Policy::from_blob(black_box(blob)).ok());
+            });
+            (baseline, step, noisy, load)
+        });
+        // The closures hold the state on the stack, so `step` includes the state itself.
+        let step_net = step - baseline;
+        let pass = step_net <= STATE_PLUS_SCRATCH_BUDGET;
+        ok &= pass;
+        println!(
+            "{name}: stack of step (state on the stack included) {step_net} B; step_with_noise/head_action {} B; from_blob {} B  \
+             (state + scratch budget {STATE_PLUS_SCRATCH_BUDGET} B: {})",
+            noisy - baseline,
+            load - baseline,
+            if pass { "ok" } else { "EXCEEDED" }
+        );
+    }
+    if !ok {
+        eprintln!("footprint budget exceeded");
+        std::process::exit(1);
+    }
+}

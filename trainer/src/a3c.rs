@@ -1,0 +1,425 @@
+//! The choreographer (paper section III-C): an LSTM(32) actor-critic over the frozen
+//! features that picks which behaviour drives the robot, trained with A3C and GAE.
+//!
+//! One worker thread per core runs episodes against the shared parameters and applies its
+//! gradients (clipped by global norm) through one shared Adam optimiser. The behaviour heads
+//! and the feature extractor are frozen: only `arbiter.*` is optimised.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use candle_core::{D, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use policy_core::arch::{Behaviour, N_BEHAVIOURS, Part};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use sim_harness::{FetchEnv, RewardKind, Scene, Task};
+
+use crate::expert::{Expert, Input};
+use crate::model::{self, Model};
+use crate::stats::episode_seed;
+
+/// The paper's two reward conditions (section IV).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reward {
+    /// 1 when the block is at the goal at the end of the episode, else 0.
+    Sparse,
+    /// +1 when the chosen behaviour completes, a penalty for choosing a behaviour whose
+    /// precondition does not hold, plus the sparse success reward.
+    Dense,
+}
+
+/// When the arbiter decides.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Schedule {
+    /// Every control step (the default; the deployed policy needs no phase logic).
+    EveryStep,
+    /// Only when the active behaviour's completion predicate fires (the paper's schedule).
+    OnCompletion,
+}
+
+/// A3C hyperparameters, in one place.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct A3cConfig {
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    pub learning_rate: f64,
+    pub entropy_coef: f64,
+    pub value_coef: f64,
+    pub grad_clip: f64,
+    /// Episode budget of the choreographer stage.
+    pub budget: usize,
+    /// Stop when success over the last `window` episodes reaches `threshold`.
+    pub window: usize,
+    pub threshold: f64,
+    pub reward: Reward,
+    pub schedule: Schedule,
+    /// Reward for success at the end of the episode (both conditions).
+    pub success_reward: f64,
+    /// Dense condition: penalty for choosing a behaviour whose precondition does not hold.
+    pub wrong_choice_penalty: f64,
+}
+
+impl Default for A3cConfig {
+    fn default() -> Self {
+        A3cConfig {
+            gamma: 0.98,
+            gae_lambda: 0.95,
+            learning_rate: 1e-2,
+            entropy_coef: 0.01,
+            value_coef: 0.5,
+            grad_clip: 1.0,
+            budget: 1500,
+            window: 50,
+            threshold: 0.98,
+            reward: Reward::Dense,
+            schedule: Schedule::EveryStep,
+            success_reward: 2.0,
+            wrong_choice_penalty: 0.5,
+        }
+    }
+}
+
+/// Generalised advantage estimation over one finished episode (no bootstrap after the end).
+/// Returns (advantages, returns = advantages + values).
+pub fn gae(rewards: &[f64], values: &[f64], gamma: f64, lambda: f64) -> (Vec<f64>, Vec<f64>) {
+    let n = rewards.len();
+    let mut adv = vec![0.0; n];
+    let mut running = 0.0;
+    for t in (0..n).rev() {
+        let next_value = if t + 1 < n { values[t + 1] } else { 0.0 };
+        let delta = rewards[t] + gamma * next_value - values[t];
+        running = delta + gamma * lambda * running;
+        adv[t] = running;
+    }
+    let returns = adv.iter().zip(values).map(|(a, v)| a + v).collect();
+    (adv, returns)
+}
+
+/// One logged choreographer episode.
+#[derive(Clone, Debug, Serialize)]
+pub struct ChoreoLog {
+    pub episode: usize,
+    pub worker: usize,
+    pub success: bool,
+    pub rolling_success: f64,
+    pub loss: f32,
+    pub decisions: usize,
+    /// Share of decisions that picked the behaviour whose precondition held.
+    pub admissible_share: f64,
+}
+
+/// Outcome of the choreographer stage.
+pub struct ChoreoResult {
+    pub episodes: usize,
+    pub env_time_s: f64,
+    pub log: Vec<ChoreoLog>,
+    /// Number of optimiser steps each worker applied.
+    pub updates_per_worker: Vec<usize>,
+    /// (training episodes, deterministic success) from the periodic evaluations.
+    pub evaluations: Vec<(usize, f64)>,
+}
+
+/// Evaluates the current model deterministically (success rate).
+pub type EvalHook<'a> = &'a (dyn Fn(&Model) -> Result<f64, String> + Sync);
+
+struct Trajectory {
+    admissible: usize,
+    inputs: Vec<Input>,
+    choices: Vec<usize>,
+    rewards: Vec<f64>,
+    success: bool,
+}
+
+fn err(e: candle_core::Error) -> String {
+    e.to_string()
+}
+
+/// Shared state of one A3C run.
+struct Shared<'a> {
+    model: &'a Model,
+    optimiser: Mutex<AdamW>,
+    next_episode: AtomicUsize,
+    stop: AtomicBool,
+    log: Mutex<Vec<ChoreoLog>>,
+    recent: Mutex<Vec<bool>>,
+    evaluations: Mutex<Vec<(usize, f64)>>,
+    eval_every: usize,
+    eval: Option<EvalHook<'a>>,
+}
+
+/// Trains the arbiter of `model` in place. Episode seeds continue the run's training
+/// sequence from `first_episode`.
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    scene: &Scene,
+    task: Task,
+    expert: &Expert,
+    model: &Model,
+    config: &A3cConfig,
+    seed: u64,
+    first_episode: usize,
+    threads: usize,
+    eval_every: usize,
+    eval: Option<EvalHook>,
+) -> Result<ChoreoResult, String> {
+    let params = ParamsAdamW { lr: config.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() };
+    let shared = Shared {
+        model,
+        optimiser: Mutex::new(AdamW::new(model.part_vars(Part::Arbiter), params).map_err(err)?),
+        next_episode: AtomicUsize::new(0),
+        stop: AtomicBool::new(false),
+        log: Mutex::new(Vec::new()),
+        recent: Mutex::new(Vec::new()),
+        evaluations: Mutex::new(Vec::new()),
+        eval_every,
+        eval,
+    };
+    let threads = threads.max(1);
+    let outcomes: Vec<Result<(usize, f64), String>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|worker| {
+                let shared = &shared;
+                s.spawn(move || worker_loop(shared, scene, task, expert, config, seed, first_episode, worker))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err("A3C worker panicked".into()))).collect()
+    });
+    let mut updates_per_worker = Vec::new();
+    let mut env_time_s = 0.0;
+    for outcome in outcomes {
+        let (updates, env_time) = outcome?;
+        updates_per_worker.push(updates);
+        env_time_s += env_time;
+    }
+    let mut log = shared.log.into_inner().map_err(|_| "log lock poisoned".to_string())?;
+    log.sort_by_key(|l| l.episode);
+    let episodes = log.len();
+    let mut evaluations = shared.evaluations.into_inner().map_err(|_| "lock poisoned".to_string())?;
+    evaluations.sort_by_key(|e| e.0);
+    Ok(ChoreoResult { episodes, env_time_s, log, updates_per_worker, evaluations })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn worker_loop(
+    shared: &Shared,
+    scene: &Scene,
+    task: Task,
+    expert: &Expert,
+    config: &A3cConfig,
+    seed: u64,
+    first_episode: usize,
+    worker: usize,
+) -> Result<(usize, f64), String> {
+    let mut env = FetchEnv::new(scene, task, RewardKind::Sparse).map_err(|e| e.to_string())?;
+    let mut rng = ChaCha8Rng::seed_from_u64(episode_seed(seed ^ 0xA3C0, worker as u64));
+    let mut updates = 0;
+    let mut env_time = 0.0;
+    loop {
+        if shared.stop.load(Ordering::SeqCst) {
+            break;
+        }
+        let index = shared.next_episode.fetch_add(1, Ordering::SeqCst);
+        if index >= config.budget {
+            break;
+        }
+        let episode_seed = crate::bc::BcTrainer::train_seed(seed, first_episode + index);
+        let (trajectory, t_env) = rollout(shared.model, &mut env, task, expert, config, episode_seed, &mut rng)?;
+        env_time += t_env;
+        let loss = update(shared, config, &trajectory)?;
+        updates += 1;
+        let mut recent = shared.recent.lock().map_err(|_| "lock poisoned".to_string())?;
+        recent.push(trajectory.success);
+        let window = &recent[recent.len().saturating_sub(config.window)..];
+        let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;
+        if window.len() == config.window && rolling >= config.threshold {
+            shared.stop.store(true, Ordering::SeqCst);
+        }
+        drop(recent);
+        let episode_number = first_episode + index + 1;
+        if let Some(eval) = shared.eval.filter(|_| shared.eval_every > 0 && episode_number % shared.eval_every == 0) {
+            let success = eval(shared.model)?;
+            shared.evaluations.lock().map_err(|_| "lock poisoned".to_string())?.push((episode_number, success));
+        }
+        shared.log.lock().map_err(|_| "lock poisoned".to_string())?.push(ChoreoLog {
+            episode: first_episode + index + 1,
+            worker,
+            success: trajectory.success,
+            rolling_success: rolling,
+            loss,
+            decisions: trajectory.choices.len(),
+            admissible_share: trajectory.admissible as f64 / trajectory.choices.len().max(1) as f64,
+        });
+    }
+    Ok((updates, env_time))
+}
+
+/// Runs one episode with the arbiter sampling behaviours; the heads act deterministically.
+fn rollout(
+    model: &Model,
+    env: &mut FetchEnv,
+    task: Task,
+    expert: &Expert,
+    config: &A3cConfig,
+    seed: u64,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Trajectory, f64), String> {
+    let mut env_time = 0.0;
+    let timer = std::time::Instant::now();
+    env.reseed(seed);
+    let initial = env.sample_initial_conditions();
+    let mut obs = env.reset_to(&initial).map_err(|e| e.to_string())?;
+    env_time += timer.elapsed().as_secs_f64();
+    let (mut h, mut c) = Model::zero_state().map_err(err)?;
+    let mut traj = Trajectory { admissible: 0, inputs: Vec::new(), choices: Vec::new(), rewards: Vec::new(), success: false };
+    let mut active: Option<Behaviour> = None;
+    loop {
+        let input = obs.policy_input();
+        let x = model::input_tensor(&input).map_err(err)?;
+        let f = model.features(&x).map_err(err)?;
+        let decide = match (config.schedule, active) {
+            (Schedule::EveryStep, _) | (_, None) => true,
+            (Schedule::OnCompletion, Some(b)) => expert.done(b, &input),
+        };
+        if decide {
+            let (h2, c2) = model.lstm_step(&f, &h, &c).map_err(err)?;
+            let (logits, _) = model.actor_critic(&h2).map_err(err)?;
+            let probs = candle_nn::ops::softmax(&logits, D::Minus1)
+                .and_then(|p| p.flatten_all()?.to_vec1::<f32>())
+                .map_err(err)?;
+            let u: f32 = rng.random();
+            let mut acc = 0.0;
+            let mut choice = N_BEHAVIOURS - 1;
+            for (k, p) in probs.iter().enumerate() {
+                acc += p;
+                if u < acc {
+                    choice = k;
+                    break;
+                }
+            }
+            let behaviour = Behaviour::from_index(choice).ok_or("bad behaviour index")?;
+            let penalty = match config.reward {
+                Reward::Dense if !expert.precondition(behaviour, &input) => -config.wrong_choice_penalty,
+                _ => 0.0,
+            };
+            traj.admissible += usize::from(expert.precondition(behaviour, &input));
+            traj.inputs.push(input);
+            traj.choices.push(choice);
+            traj.rewards.push(penalty);
+            active = Some(behaviour);
+            h = h2;
+            c = c2;
+        }
+        let behaviour = active.ok_or("no active behaviour")?;
+        let (mean, _) = model.head(behaviour.head(), &f).map_err(err)?;
+        let action: Vec<f32> = mean.tanh().and_then(|t| t.flatten_all()?.to_vec1::<f32>()).map_err(err)?;
+        let action: [f64; 5] = std::array::from_fn(|k| f64::from(action[k]));
+        let timer = std::time::Instant::now();
+        let step = env.step(&task.from_policy_action(&action)).map_err(|e| e.to_string())?;
+        env_time += timer.elapsed().as_secs_f64();
+        let next = step.observation.policy_input();
+        if config.reward == Reward::Dense && !expert.done(behaviour, &input) && expert.done(behaviour, &next) {
+            if let Some(r) = traj.rewards.last_mut() {
+                *r += 1.0;
+            }
+        }
+        if step.truncated {
+            traj.success = step.is_success && step.fault.is_none();
+            if traj.success {
+                if let Some(r) = traj.rewards.last_mut() {
+                    *r += config.success_reward;
+                }
+            }
+            return Ok((traj, env_time));
+        }
+        obs = step.observation;
+    }
+}
+
+/// Recomputes the episode with gradients and applies one clipped Adam step.
+fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32, String> {
+    let model = shared.model;
+    let n = traj.choices.len();
+    let compute = || -> candle_core::Result<(Tensor, candle_core::backprop::GradStore)> {
+        let features = model.features(&model::batch_tensor(&traj.inputs)?)?.detach();
+        let (mut h, mut c) = Model::zero_state()?;
+        let mut hs = Vec::with_capacity(n);
+        for t in 0..n {
+            let (h2, c2) = model.lstm_step(&features.narrow(0, t, 1)?, &h, &c)?;
+            hs.push(h2.clone());
+            h = h2;
+            c = c2;
+        }
+        let hs = Tensor::cat(&hs, 0)?;
+        let (logits, values) = model.actor_critic(&hs)?;
+        let values = values.flatten_all()?;
+        let value_list: Vec<f64> = values.to_vec1::<f32>()?.iter().map(|v| f64::from(*v)).collect();
+        let (adv, returns) = gae(&traj.rewards, &value_list, config.gamma, config.gae_lambda);
+        let adv = Tensor::from_vec(adv.iter().map(|a| *a as f32).collect::<Vec<_>>(), n, &Device::Cpu)?;
+        let returns = Tensor::from_vec(returns.iter().map(|r| *r as f32).collect::<Vec<_>>(), n, &Device::Cpu)?;
+        let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+        let choices = Tensor::from_vec(traj.choices.iter().map(|c| *c as u32).collect::<Vec<_>>(), (n, 1), &Device::Cpu)?;
+        let chosen = log_probs.gather(&choices, 1)?.flatten_all()?;
+        let entropy = log_probs.exp()?.mul(&log_probs)?.sum(1)?.neg()?;
+        let policy_loss = chosen.mul(&adv)?.neg()?.mean_all()?;
+        let value_loss = values.sub(&returns)?.sqr()?.mean_all()?;
+        let loss = policy_loss
+            .add(&(value_loss * config.value_coef)?)?
+            .sub(&(entropy.mean_all()? * config.entropy_coef)?)?;
+        let mut grads = loss.backward()?;
+        clip_grad_norm(&mut grads, &model.part_vars(Part::Arbiter), config.grad_clip)?;
+        Ok((loss, grads))
+    };
+    let (loss, grads) = compute().map_err(err)?;
+    shared.optimiser.lock().map_err(|_| "optimiser lock poisoned".to_string())?.step(&grads).map_err(err)?;
+    loss.to_scalar::<f32>().map_err(err)
+}
+
+/// Scales the gradients of `vars` so their global L2 norm is at most `max_norm`.
+pub fn clip_grad_norm(
+    grads: &mut candle_core::backprop::GradStore,
+    vars: &[candle_core::Var],
+    max_norm: f64,
+) -> candle_core::Result<f64> {
+    let mut total = 0.0f64;
+    for v in vars {
+        if let Some(g) = grads.get(v.as_tensor()) {
+            total += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
+        }
+    }
+    let norm = total.sqrt();
+    if norm > max_norm {
+        let scale = max_norm / (norm + 1e-6);
+        for v in vars {
+            if let Some(g) = grads.remove(v.as_tensor()) {
+                grads.insert(v.as_tensor(), (g * scale)?);
+            }
+        }
+    }
+    Ok(norm)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gae_matches_hand_computed_example() {
+        // Three steps, γ = 0.9, λ = 0.8.
+        let rewards = [1.0, 0.0, 2.0];
+        let values = [0.5, 0.4, 0.3];
+        let (adv, ret) = gae(&rewards, &values, 0.9, 0.8);
+        // δ2 = 2 − 0.3 = 1.7; δ1 = 0 + 0.9·0.3 − 0.4 = −0.13; δ0 = 1 + 0.9·0.4 − 0.5 = 0.86.
+        // A2 = 1.7; A1 = −0.13 + 0.72·1.7 = 1.094; A0 = 0.86 + 0.72·1.094 = 1.64768.
+        let expected = [1.64768, 1.094, 1.7];
+        for (a, e) in adv.iter().zip(expected) {
+            assert!((a - e).abs() < 1e-12, "{adv:?}");
+        }
+        for ((r, a), v) in ret.iter().zip(&adv).zip(values) {
+            assert!((r - (a + v)).abs() < 1e-12);
+        }
+    }
+}

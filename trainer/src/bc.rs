@@ -1,0 +1,375 @@
+//! Behaviour cloning of the reactive behaviours, DAgger-style (paper section III-B, Table I).
+//!
+//! While behaviour `b` is trained, the expert's phase logic sequences the episode; in `b`'s
+//! phase the learner acts (tanh of its mean, as deployed; sampling is an option), in the other phases the expert
+//! acts (or, for the sequential strategies, the already-learnt networks of earlier phases).
+//! The expert labels every visited state with the action of the behaviour whose phase it
+//! is, so each behaviour's dataset grows with the learner's own state distribution. After
+//! every episode the current behaviour takes a few Adam steps on ‖π(s) − a*‖².
+
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use policy_core::arch::{Behaviour, Head, Part};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use sim_harness::{FetchEnv, Scene, Task};
+
+use crate::expert::{Action, Expert, Input};
+use crate::model::{self, Model};
+use crate::stats::episode_seed;
+
+/// The five strategies of the paper's Table I.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Strategy {
+    Sequential,
+    SequentialFreeze,
+    Separate,
+    SeparateFreeze,
+    EndToEnd,
+}
+
+impl Strategy {
+    pub const ALL: [Strategy; 5] = [
+        Strategy::Sequential,
+        Strategy::SequentialFreeze,
+        Strategy::Separate,
+        Strategy::SeparateFreeze,
+        Strategy::EndToEnd,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Sequential => "sequential",
+            Strategy::SequentialFreeze => "sequential-freeze",
+            Strategy::Separate => "separate",
+            Strategy::SeparateFreeze => "separate-freeze",
+            Strategy::EndToEnd => "end-to-end",
+        }
+    }
+
+    fn freezes(self) -> bool {
+        matches!(self, Strategy::SequentialFreeze | Strategy::SeparateFreeze)
+    }
+
+    fn sequential(self) -> bool {
+        matches!(self, Strategy::Sequential | Strategy::SequentialFreeze)
+    }
+
+    /// The heads trained, in order.
+    pub fn stages(self) -> &'static [Head] {
+        match self {
+            Strategy::EndToEnd => &[Head::EndToEnd],
+            _ => &[Head::Approach, Head::Grasp, Head::Retract],
+        }
+    }
+}
+
+/// Behaviour-cloning hyperparameters, in one place.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BcConfig {
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    /// Adam steps after each episode.
+    pub updates_per_episode: usize,
+    /// Pure-expert episodes that fix the observation normaliser and seed the datasets
+    /// (counted in the first stage's budget).
+    pub warmup_episodes: usize,
+    /// A stage stops when its success over the last `window` episodes reaches `threshold`.
+    pub window: usize,
+    pub threshold: f64,
+    /// Or when it has used this many episodes.
+    pub stage_budget: usize,
+    /// Sample the learner's actions in training rollouts (else tanh(mean), as deployed, so
+    /// a stage's success is the deployed behaviour's success).
+    pub explore: bool,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        BcConfig {
+            learning_rate: 1e-3,
+            batch_size: 256,
+            updates_per_episode: 40,
+            warmup_episodes: 10,
+            window: 30,
+            threshold: 0.97,
+            stage_budget: 400,
+            explore: false,
+        }
+    }
+}
+
+/// One logged training episode.
+#[derive(Clone, Debug, Serialize)]
+pub struct EpisodeLog {
+    pub stage: &'static str,
+    /// Training episodes used so far, all stages.
+    pub episode: usize,
+    pub stage_success: bool,
+    pub rolling_success: f64,
+    pub loss: f32,
+}
+
+/// Per-stage outcome.
+#[derive(Clone, Debug, Serialize)]
+pub struct StageResult {
+    pub head: &'static str,
+    pub episodes: usize,
+    pub rolling_success: f64,
+    pub saturated: bool,
+}
+
+/// Aggregated (input, expert label) pairs per head.
+#[derive(Default)]
+struct Datasets {
+    per_head: [Vec<(Input, Action)>; Head::COUNT],
+}
+
+/// Behaviour cloning state for one run.
+pub struct BcTrainer {
+    pub task: Task,
+    pub strategy: Strategy,
+    pub config: BcConfig,
+    pub expert: Expert,
+    pub model: Model,
+    env: FetchEnv,
+    rng: ChaCha8Rng,
+    seed: u64,
+    data: Datasets,
+    /// Training episodes used so far (every stage, warm-up included).
+    pub episodes_used: usize,
+    /// Seconds spent inside the simulator.
+    pub env_time_s: f64,
+    pub log: Vec<EpisodeLog>,
+    pub stages: Vec<StageResult>,
+    /// Heads whose training has finished (the sequential strategies drive their phases).
+    learnt: Vec<Head>,
+    /// (training episodes, stage, deterministic success) from the periodic evaluations.
+    pub evaluations: Vec<(usize, &'static str, f64)>,
+}
+
+/// Evaluates the current model deterministically (success rate), given the stage's head.
+pub type EvalHook<'a> = &'a (dyn Fn(&Model, Head) -> Result<f64, String> + Sync);
+
+/// Mean and std of each input dimension over `inputs` (std floored to stay invertible).
+fn normaliser(inputs: &[Input]) -> (Vec<f32>, Vec<f32>) {
+    let n = inputs.len().max(1) as f64;
+    let mut mean = vec![0.0f64; 28];
+    for x in inputs {
+        for (m, v) in mean.iter_mut().zip(x) {
+            *m += f64::from(*v) / n;
+        }
+    }
+    let mut var = vec![0.0f64; 28];
+    for x in inputs {
+        for ((s, v), m) in var.iter_mut().zip(x).zip(&mean) {
+            *s += (f64::from(*v) - m).powi(2) / n;
+        }
+    }
+    let std = var.iter().map(|v| (v.sqrt() as f32).max(1e-4)).collect();
+    (mean.iter().map(|m| *m as f32).collect(), std)
+}
+
+fn candle_err(e: candle_core::Error) -> String {
+    e.to_string()
+}
+
+impl BcTrainer {
+    /// Runs the warm-up expert episodes and initialises the model.
+    pub fn new(
+        scene: &Scene,
+        task: Task,
+        strategy: Strategy,
+        config: BcConfig,
+        expert: Expert,
+        seed: u64,
+    ) -> Result<BcTrainer, String> {
+        let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse).map_err(|e| e.to_string())?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        // The model is re-created after warm-up with the measured normaliser; the draw
+        // order stays fixed so the run is reproducible.
+        let placeholder = Model::new(&mut ChaCha8Rng::seed_from_u64(seed), &[0.0; 28], &[1.0; 28]).map_err(candle_err)?;
+        let mut trainer = BcTrainer {
+            task,
+            strategy,
+            config,
+            expert,
+            model: placeholder,
+            env,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            seed,
+            data: Datasets::default(),
+            episodes_used: 0,
+            env_time_s: 0.0,
+            log: Vec::new(),
+            stages: Vec::new(),
+            learnt: Vec::new(),
+            evaluations: Vec::new(),
+        };
+        for _ in 0..trainer.config.warmup_episodes {
+            trainer.episode(None)?;
+        }
+        let inputs: Vec<Input> = trainer.data.per_head.iter().flatten().map(|(x, _)| *x).collect();
+        let (mean, std) = normaliser(&inputs);
+        trainer.model = Model::new(&mut rng, &mean, &std).map_err(candle_err)?;
+        trainer.rng = rng;
+        Ok(trainer)
+    }
+
+    /// Seed of training episode `i` (even indices; evaluation uses odd ones).
+    pub fn train_seed(seed: u64, i: usize) -> u64 {
+        episode_seed(seed, 2 * i as u64)
+    }
+
+    /// Trains every stage of the strategy; returns the per-stage results.
+    pub fn train(&mut self, eval_every: usize, eval: Option<EvalHook>) -> Result<(), String> {
+        for &head in self.strategy.stages() {
+            self.train_stage(head, eval_every, eval)?;
+        }
+        Ok(())
+    }
+
+    fn train_stage(&mut self, head: Head, eval_every: usize, eval: Option<EvalHook>) -> Result<(), String> {
+        let frozen = self.strategy.freezes() && head != Head::Approach;
+        let mut vars = self.model.part_vars(Part::Head(head));
+        if !frozen {
+            vars.extend(self.model.part_vars(Part::Features));
+        }
+        let params = ParamsAdamW { lr: self.config.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() };
+        let mut opt = AdamW::new(vars, params).map_err(candle_err)?;
+        let mut recent: Vec<bool> = Vec::new();
+        let start = self.episodes_used;
+        let mut saturated = false;
+        let warmup_in_stage = if head == self.strategy.stages()[0] { self.config.warmup_episodes } else { 0 };
+        while self.episodes_used - start + warmup_in_stage < self.config.stage_budget {
+            let success = self.episode(Some(head))?;
+            let loss = self.update(head, frozen, &mut opt)?;
+            recent.push(success);
+            let window = &recent[recent.len().saturating_sub(self.config.window)..];
+            let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;
+            self.log.push(EpisodeLog {
+                stage: head.name(),
+                episode: self.episodes_used,
+                stage_success: success,
+                rolling_success: rolling,
+                loss,
+            });
+            if let Some(eval) = eval.filter(|_| eval_every > 0 && self.episodes_used % eval_every == 0) {
+                let success = eval(&self.model, head)?;
+                self.evaluations.push((self.episodes_used, head.name(), success));
+            }
+            if window.len() == self.config.window && rolling >= self.config.threshold {
+                saturated = true;
+                break;
+            }
+        }
+        let rolling = self.log.last().map_or(0.0, |l| l.rolling_success);
+        self.stages.push(StageResult {
+            head: head.name(),
+            episodes: self.episodes_used - start + warmup_in_stage,
+            rolling_success: rolling,
+            saturated,
+        });
+        self.learnt.push(head);
+        Ok(())
+    }
+
+    /// The learner's action for `head`: sampled when `explore`, else tanh(mean).
+    fn learner_action(&mut self, head: Head, input: &Input, explore: bool) -> Result<Action, String> {
+        let x = model::input_tensor(input).map_err(candle_err)?;
+        let f = self.model.features(&x).map_err(candle_err)?;
+        let (mean, log_std) = self.model.head(head, &f).map_err(candle_err)?;
+        let mean = mean.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(candle_err)?;
+        let log_std = log_std.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(candle_err)?;
+        Ok(std::array::from_fn(|k| {
+            let noise: f32 = if explore { self.rng.sample(StandardNormal) } else { 0.0 };
+            (mean[k] + log_std[k].exp() * noise).tanh()
+        }))
+    }
+
+    /// One training episode; `stage` None is a pure expert (warm-up) episode. Returns
+    /// whether the stage's behaviour completed.
+    fn episode(&mut self, stage: Option<Head>) -> Result<bool, String> {
+        let seed = BcTrainer::train_seed(self.seed, self.episodes_used);
+        self.episodes_used += 1;
+        let timer = std::time::Instant::now();
+        self.env.reseed(seed);
+        let initial = self.env.sample_initial_conditions();
+        let mut obs = self.env.reset_to(&initial).map_err(|e| e.to_string())?;
+        self.env_time_s += timer.elapsed().as_secs_f64();
+        let mut completed = false;
+        loop {
+            let input = obs.policy_input();
+            let phase = self.expert.phase(&input);
+            let label_head = if stage == Some(Head::EndToEnd) { Head::EndToEnd } else { phase.head() };
+            let label = if label_head == Head::EndToEnd {
+                self.expert.act(&input)
+            } else {
+                self.expert.behaviour_action(phase, &input)
+            };
+            self.data.per_head[label_head.index()].push((input, label));
+            let action = match stage {
+                None => label,
+                Some(Head::EndToEnd) => self.learner_action(Head::EndToEnd, &input, self.config.explore)?,
+                Some(h) if h == phase.head() => self.learner_action(h, &input, self.config.explore)?,
+                Some(_) if self.strategy.sequential() && self.learnt.contains(&phase.head()) => {
+                    self.learner_action(phase.head(), &input, false)?
+                }
+                Some(_) => label,
+            };
+            let timer = std::time::Instant::now();
+            let env_action = self.task.from_policy_action(&action.map(f64::from));
+            let step = self.env.step(&env_action).map_err(|e| e.to_string())?;
+            self.env_time_s += timer.elapsed().as_secs_f64();
+            let next = step.observation.policy_input();
+            completed |= match stage {
+                Some(Head::Approach) => phase == Behaviour::Approach && self.expert.done(Behaviour::Approach, &next),
+                Some(Head::Grasp) => phase == Behaviour::Grasp && self.expert.done(Behaviour::Grasp, &next),
+                _ => false,
+            };
+            if step.truncated {
+                let final_success = step.is_success && step.fault.is_none();
+                return Ok(match stage {
+                    Some(Head::Approach) | Some(Head::Grasp) => completed,
+                    _ => final_success,
+                });
+            }
+            obs = step.observation;
+        }
+    }
+
+    /// Adam steps on the head's dataset; returns the mean loss.
+    fn update(&mut self, head: Head, frozen: bool, opt: &mut AdamW) -> Result<f32, String> {
+        let data = &self.data.per_head[head.index()];
+        if data.is_empty() {
+            return Ok(0.0);
+        }
+        let mut total = 0.0f32;
+        for _ in 0..self.config.updates_per_episode {
+            let n = self.config.batch_size.min(data.len());
+            let picks: Vec<usize> = (0..n).map(|_| self.rng.random_range(0..data.len())).collect();
+            let inputs: Vec<Input> = picks.iter().map(|&i| data[i].0).collect();
+            let labels: Vec<f32> = picks.iter().flat_map(|&i| data[i].1).collect();
+            let noise: Vec<f32> = (0..n * 5).map(|_| self.rng.sample::<f32, _>(StandardNormal)).collect();
+            let loss = (|| -> candle_core::Result<Tensor> {
+                let x = model::batch_tensor(&inputs)?;
+                let mut f = self.model.features(&x)?;
+                if frozen {
+                    f = f.detach();
+                }
+                let (mean, log_std) = self.model.head(head, &f)?;
+                let eps = Tensor::from_vec(noise, (n, 5), &Device::Cpu)?;
+                let action = mean.add(&log_std.exp()?.mul(&eps)?)?.tanh()?;
+                let target = Tensor::from_vec(labels, (n, 5), &Device::Cpu)?;
+                action.sub(&target)?.sqr()?.sum(1)?.mean_all()
+            })()
+            .map_err(candle_err)?;
+            opt.backward_step(&loss).map_err(candle_err)?;
+            total += loss.to_scalar::<f32>().map_err(candle_err)?;
+        }
+        Ok(total / self.config.updates_per_episode as f32)
+    }
+}

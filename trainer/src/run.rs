@@ -1,0 +1,239 @@
+//! `trainer all`: behaviours → choreographer → export → final evaluation, into a run
+//! directory (DESIGN.md): config.json, metrics.csv, checkpoints/, plots/, the two blobs and
+//! summary.json. Every file is written atomically.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use export::{Checkpoint, Meta, Precision};
+use policy_core::arch::{Head, ModelKind};
+use serde::Serialize;
+use sim_harness::scenario::write_atomically;
+use sim_harness::{Object, Scene, Task};
+
+use crate::a3c::{self, A3cConfig, Reward};
+use crate::bc::{BcConfig, BcTrainer, Strategy};
+use crate::evaluate::{EvalReport, Sequencing, evaluate_blob};
+use crate::expert::{Expert, ExpertConfig};
+use crate::model::{Model, OBS_CLIP};
+use crate::plot::{Series, line_plot};
+
+/// Everything a run is configured by (written to config.json).
+#[derive(Clone, Debug, Serialize)]
+pub struct RunConfig {
+    pub task: Task,
+    pub object: Object,
+    pub strategy: Strategy,
+    pub reward: Reward,
+    pub seed: u64,
+    pub threads: usize,
+    pub bc: BcConfig,
+    pub a3c: A3cConfig,
+    /// Periodic deterministic evaluation every this many training episodes (0: off).
+    pub eval_every: usize,
+    pub periodic_eval_episodes: usize,
+    pub final_eval_episodes: usize,
+    #[serde(skip)]
+    pub out: PathBuf,
+}
+
+/// summary.json (field names fixed by the trainer issue).
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub task: String,
+    pub object: String,
+    pub strategy: String,
+    pub reward: String,
+    pub seed: u64,
+    pub threads: usize,
+    pub train_episodes_total: usize,
+    pub train_episodes_by_stage: StageEpisodes,
+    pub eval_episodes: usize,
+    pub eval_success_rate: f64,
+    pub eval_ci95: [f64; 2],
+    pub eval_success_rate_int8: f64,
+    /// The learnt behaviours sequenced by the expert's phase logic, before the choreographer.
+    pub behaviours_expert_sequenced_success: Option<f64>,
+    pub sim_faults: usize,
+    pub blob_bytes_f32: usize,
+    pub blob_bytes_int8: usize,
+    pub wall_clock_s: f64,
+    /// Simulator time of the training episodes, summed over worker threads.
+    pub env_time_s: f64,
+    /// Wall-clock spent in periodic and final evaluations (included in wall_clock_s).
+    pub eval_wall_s: f64,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageEpisodes {
+    pub approach: usize,
+    pub grasp: usize,
+    pub retract: usize,
+    pub end_to_end: usize,
+    pub choreographer: usize,
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
+    write_atomically(path, format!("{text}\n").as_bytes()).map_err(|e| e.to_string())
+}
+
+fn meta(config: &RunConfig, kind: ModelKind) -> Meta {
+    let mut meta = Meta::untrained(config.task.name(), config.object.name(), OBS_CLIP);
+    meta.model_kind = Some(kind.name().to_string());
+    meta.training = serde_json::to_value(config).unwrap_or(serde_json::Value::Null);
+    meta.seeds = serde_json::json!({ "run": config.seed });
+    meta
+}
+
+fn blob_of(model: &Model, kind: ModelKind, config: &RunConfig, precision: Precision) -> Result<(Checkpoint, Vec<u8>), String> {
+    let checkpoint = model.checkpoint(kind, meta(config, kind))?;
+    let blob = export::encode(&checkpoint, precision).map_err(|e| e.to_string())?;
+    Ok((checkpoint, blob))
+}
+
+/// Runs the whole pipeline and returns the summary.
+pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
+    let wall = Instant::now();
+    let out = &config.out;
+    for dir in [out.clone(), out.join("checkpoints"), out.join("plots")] {
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    write_json(&out.join("config.json"), config)?;
+    let scene = Scene::load(config.object).map_err(|e| e.to_string())?;
+    let expert = Expert::new(config.object, scene.initial().height_offset, ExpertConfig::default());
+    let eval_time = std::sync::Mutex::new(0.0f64);
+    let timed_eval = |blob: &[u8], sequencing: Sequencing, episodes: usize, threads: usize| -> Result<EvalReport, String> {
+        let t = Instant::now();
+        let r = evaluate_blob(&scene, config.task, blob, sequencing, config.seed, episodes, 0, threads);
+        if let Ok(mut total) = eval_time.lock() {
+            *total += t.elapsed().as_secs_f64();
+        }
+        r
+    };
+
+    let mut bc = BcTrainer::new(&scene, config.task, config.strategy, config.bc.clone(), expert, config.seed)?;
+    let bc_eval = |model: &Model, head: Head| -> Result<f64, String> {
+        let (kind, sequencing) = match head {
+            Head::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
+            _ => (ModelKind::Behaviours, Sequencing::Expert(expert)),
+        };
+        let (_, blob) = blob_of(model, kind, config, Precision::F32)?;
+        Ok(timed_eval(&blob, sequencing, config.periodic_eval_episodes, config.threads)?.success_rate)
+    };
+    bc.train(config.eval_every, Some(&bc_eval))?;
+
+    let mut stages = StageEpisodes::default();
+    for s in &bc.stages {
+        match s.head {
+            "approach" => stages.approach = s.episodes,
+            "grasp" => stages.grasp = s.episodes,
+            "retract" => stages.retract = s.episodes,
+            _ => stages.end_to_end = s.episodes,
+        }
+    }
+    let mut env_time_s = bc.env_time_s;
+    let mut metrics = String::from("stage,episode,train_success,rolling_success,loss,eval_success,admissible_share\n");
+    for l in &bc.log {
+        let eval = bc.evaluations.iter().find(|e| e.0 == l.episode).map(|e| e.2.to_string()).unwrap_or_default();
+        let _ = writeln!(metrics, "{},{},{},{:.4},{:.6},{eval},", l.stage, l.episode, u8::from(l.stage_success), l.rolling_success, l.loss);
+    }
+    let mut plot_series: Vec<Series> = Vec::new();
+    for &head in config.strategy.stages() {
+        let points: Vec<(f64, f64)> = bc.log.iter().filter(|l| l.stage == head.name()).map(|l| (l.episode as f64, l.rolling_success)).collect();
+        plot_series.push(Series { name: format!("{} (rolling)", head.name()), points });
+    }
+
+    let (kind, sequencing, behaviours_success) = if config.strategy == Strategy::EndToEnd {
+        (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd), None)
+    } else {
+        let (checkpoint, blob) = blob_of(&bc.model, ModelKind::Behaviours, config, Precision::F32)?;
+        checkpoint
+            .save(&out.join("checkpoints/behaviours.safetensors"), &out.join("checkpoints/behaviours.json"))
+            .map_err(|e| e.to_string())?;
+        let composed = timed_eval(&blob, Sequencing::Expert(expert), config.periodic_eval_episodes.max(100), config.threads)?;
+        let choreo_eval = |model: &Model| -> Result<f64, String> {
+            let (_, blob) = blob_of(model, ModelKind::Deployed, config, Precision::F32)?;
+            Ok(timed_eval(&blob, Sequencing::Arbiter, config.periodic_eval_episodes, 1)?.success_rate)
+        };
+        let mut a3c_config = config.a3c.clone();
+        a3c_config.reward = config.reward;
+        let choreo = a3c::train(
+            &scene,
+            config.task,
+            &expert,
+            &bc.model,
+            &a3c_config,
+            config.seed,
+            bc.episodes_used,
+            config.threads,
+            config.eval_every,
+            Some(&choreo_eval),
+        )?;
+        stages.choreographer = choreo.episodes;
+        env_time_s += choreo.env_time_s;
+        for l in &choreo.log {
+            let eval = choreo.evaluations.iter().find(|e| e.0 == l.episode).map(|e| e.1.to_string()).unwrap_or_default();
+            let _ = writeln!(
+                metrics,
+                "choreographer,{},{},{:.4},{:.6},{eval},{:.3}",
+                l.episode,
+                u8::from(l.success),
+                l.rolling_success,
+                l.loss,
+                l.admissible_share
+            );
+        }
+        plot_series.push(Series {
+            name: "choreographer (rolling)".into(),
+            points: choreo.log.iter().map(|l| (l.episode as f64, l.rolling_success)).collect(),
+        });
+        (ModelKind::Deployed, Sequencing::Arbiter, Some(composed.success_rate))
+    };
+    let mut eval_points: Vec<(f64, f64)> = bc.evaluations.iter().map(|e| (e.0 as f64, e.2)).collect();
+    if !eval_points.is_empty() {
+        eval_points.sort_by(|a, b| a.0.total_cmp(&b.0));
+        plot_series.push(Series { name: "periodic eval".into(), points: eval_points });
+    }
+
+    let checkpoint = bc.model.checkpoint(kind, meta(config, kind))?;
+    checkpoint
+        .save(&out.join("checkpoints/policy.safetensors"), &out.join("checkpoints/policy.json"))
+        .map_err(|e| e.to_string())?;
+    let blob_f32 = export::write_blob(&checkpoint, Precision::F32, &out.join("policy-f32.blob")).map_err(|e| e.to_string())?;
+    let blob_int8 = export::write_blob(&checkpoint, Precision::Int8, &out.join("policy-int8.blob")).map_err(|e| e.to_string())?;
+    let final_eval = timed_eval(&blob_f32, sequencing, config.final_eval_episodes, config.threads)?;
+    let int8_eval = timed_eval(&blob_int8, sequencing, config.final_eval_episodes, config.threads)?;
+
+    write_atomically(&out.join("metrics.csv"), metrics.as_bytes()).map_err(|e| e.to_string())?;
+    let title = format!("{} / {} / {}: success vs training episodes", config.task.name(), config.object.name(), config.strategy.name());
+    let svg = line_plot(&title, "training episodes", "success rate", &plot_series);
+    write_atomically(&out.join("plots/success.svg"), svg.as_bytes()).map_err(|e| e.to_string())?;
+
+    let total: usize = stages.approach + stages.grasp + stages.retract + stages.end_to_end + stages.choreographer;
+    let eval_wall_s = eval_time.lock().map(|t| *t).unwrap_or(0.0);
+    let summary = Summary {
+        task: config.task.name().into(),
+        object: config.object.name().into(),
+        strategy: config.strategy.name().into(),
+        reward: format!("{:?}", config.reward).to_lowercase(),
+        seed: config.seed,
+        threads: config.threads,
+        train_episodes_total: total,
+        train_episodes_by_stage: stages,
+        eval_episodes: final_eval.episodes,
+        eval_success_rate: final_eval.success_rate,
+        eval_ci95: final_eval.ci95,
+        eval_success_rate_int8: int8_eval.success_rate,
+        behaviours_expert_sequenced_success: behaviours_success,
+        sim_faults: final_eval.sim_faults,
+        blob_bytes_f32: blob_f32.len(),
+        blob_bytes_int8: blob_int8.len(),
+        wall_clock_s: wall.elapsed().as_secs_f64(),
+        env_time_s,
+        eval_wall_s,
+    };
+    write_json(&out.join("summary.json"), &summary)?;
+    Ok(summary)
+}
