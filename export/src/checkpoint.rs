@@ -7,9 +7,9 @@ use policy_core::arch::{self, ModelKind, Part, Role};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use serde::{Deserialize, Serialize};
 
+use crate::ExportError;
 use crate::io::{read, write_atomic};
 use crate::rng::SplitMix64;
-use crate::ExportError;
 
 /// Metadata stored beside the weights. Unknown fields are kept and written back.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -76,7 +76,11 @@ impl Checkpoint {
     /// [`ExportError::ShapeMismatch`], [`ExportError::NonFinite`],
     /// [`ExportError::BadNormalizer`], [`ExportError::BadClip`], [`ExportError::KindMismatch`].
     pub fn new(meta: Meta, tensors: BTreeMap<String, Tensor>) -> Result<Checkpoint, ExportError> {
-        let present = |part: Part| tensors.keys().any(|k| arch::spec(k).is_some_and(|s| s.part == part));
+        let present = |part: Part| {
+            tensors
+                .keys()
+                .any(|k| arch::spec(k).is_some_and(|s| s.part == part))
+        };
         let inferred = if present(Part::Arbiter) {
             ModelKind::Deployed
         } else if present(Part::Head(arch::Head::EndToEnd)) {
@@ -87,9 +91,13 @@ impl Checkpoint {
         let kind = match &meta.model_kind {
             None => inferred,
             Some(name) => {
-                let k = ModelKind::from_name(name).ok_or_else(|| ExportError::UnknownKind(name.clone()))?;
+                let k = ModelKind::from_name(name)
+                    .ok_or_else(|| ExportError::UnknownKind(name.clone()))?;
                 if k != inferred {
-                    return Err(ExportError::KindMismatch { meta: k, tensors: inferred });
+                    return Err(ExportError::KindMismatch {
+                        meta: k,
+                        tensors: inferred,
+                    });
                 }
                 k
             }
@@ -103,7 +111,9 @@ impl Checkpoint {
             }
         }
         for spec in arch::tensors(kind) {
-            let t = tensors.get(spec.name).ok_or(ExportError::MissingTensor(spec.name))?;
+            let t = tensors
+                .get(spec.name)
+                .ok_or(ExportError::MissingTensor(spec.name))?;
             if t.shape != spec.shape {
                 return Err(ExportError::ShapeMismatch {
                     name: spec.name,
@@ -112,18 +122,29 @@ impl Checkpoint {
                 });
             }
             if t.data.len() != spec.numel() {
-                return Err(ExportError::DataLength { name: spec.name, expected: spec.numel(), found: t.data.len() });
+                return Err(ExportError::DataLength {
+                    name: spec.name,
+                    expected: spec.numel(),
+                    found: t.data.len(),
+                });
             }
             if let Some(index) = t.data.iter().position(|v| !v.is_finite()) {
-                return Err(ExportError::NonFinite { name: spec.name, index });
+                return Err(ExportError::NonFinite {
+                    name: spec.name,
+                    index,
+                });
             }
-            if spec.name == "normalizer.std" {
-                if let Some(index) = t.data.iter().position(|&v| v <= 0.0) {
-                    return Err(ExportError::BadNormalizer { index });
-                }
+            if spec.name == "normalizer.std"
+                && let Some(index) = t.data.iter().position(|&v| v <= 0.0)
+            {
+                return Err(ExportError::BadNormalizer { index });
             }
         }
-        Ok(Checkpoint { meta, kind, tensors })
+        Ok(Checkpoint {
+            meta,
+            kind,
+            tensors,
+        })
     }
 
     /// [`Checkpoint::new`] from `name → (shape, values)` pairs, as the trainer holds them.
@@ -134,7 +155,10 @@ impl Checkpoint {
         meta: Meta,
         tensors: impl IntoIterator<Item = (String, (Vec<usize>, Vec<f32>))>,
     ) -> Result<Checkpoint, ExportError> {
-        let map = tensors.into_iter().map(|(n, (shape, data))| (n, Tensor { shape, data })).collect();
+        let map = tensors
+            .into_iter()
+            .map(|(n, (shape, data))| (n, Tensor { shape, data }))
+            .collect();
         Checkpoint::new(meta, map)
     }
 
@@ -145,8 +169,11 @@ impl Checkpoint {
     pub fn load(weights: &Path, meta: &Path) -> Result<Checkpoint, ExportError> {
         let bytes = read(weights)?;
         let meta_bytes = read(meta)?;
-        let meta: Meta = serde_json::from_slice(&meta_bytes)
-            .map_err(|source| ExportError::Json { path: meta.to_path_buf(), source })?;
+        let meta: Meta =
+            serde_json::from_slice(&meta_bytes).map_err(|source| ExportError::Json {
+                path: meta.to_path_buf(),
+                source,
+            })?;
         Checkpoint::from_safetensors(meta, &bytes)
     }
 
@@ -156,14 +183,30 @@ impl Checkpoint {
     /// [`ExportError::SafeTensors`], [`ExportError::UnsupportedDType`], then as
     /// [`Checkpoint::new`].
     pub fn from_safetensors(meta: Meta, bytes: &[u8]) -> Result<Checkpoint, ExportError> {
-        let st = SafeTensors::deserialize(bytes).map_err(|e| ExportError::SafeTensors(e.to_string()))?;
+        let st =
+            SafeTensors::deserialize(bytes).map_err(|e| ExportError::SafeTensors(e.to_string()))?;
         let mut map = BTreeMap::new();
         for (name, view) in st.tensors() {
             if view.dtype() != Dtype::F32 {
-                return Err(ExportError::UnsupportedDType { name, dtype: format!("{:?}", view.dtype()) });
+                return Err(ExportError::UnsupportedDType {
+                    name,
+                    dtype: format!("{:?}", view.dtype()),
+                });
             }
-            let data = view.data().as_chunks::<4>().0.iter().map(|c| f32::from_le_bytes(*c)).collect();
-            map.insert(name, Tensor { shape: view.shape().to_vec(), data });
+            let data = view
+                .data()
+                .as_chunks::<4>()
+                .0
+                .iter()
+                .map(|c| f32::from_le_bytes(*c))
+                .collect();
+            map.insert(
+                name,
+                Tensor {
+                    shape: view.shape().to_vec(),
+                    data,
+                },
+            );
         }
         Checkpoint::new(meta, map)
     }
@@ -176,7 +219,13 @@ impl Checkpoint {
         let bytes: Vec<(&str, &[usize], Vec<u8>)> = self
             .tensors
             .iter()
-            .map(|(n, t)| (n.as_str(), &t.shape[..], t.data.iter().flat_map(|v| v.to_le_bytes()).collect()))
+            .map(|(n, t)| {
+                (
+                    n.as_str(),
+                    &t.shape[..],
+                    t.data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                )
+            })
             .collect();
         let views = bytes
             .iter()
@@ -193,15 +242,23 @@ impl Checkpoint {
     /// [`ExportError::Io`].
     pub fn save(&self, weights: &Path, meta: &Path) -> Result<(), ExportError> {
         let st = self.to_safetensors()?;
-        let mut meta_json = serde_json::to_vec_pretty(&self.meta_with_kind())
-            .map_err(|source| ExportError::Json { path: meta.to_path_buf(), source })?;
+        let mut meta_json =
+            serde_json::to_vec_pretty(&self.meta_with_kind()).map_err(|source| {
+                ExportError::Json {
+                    path: meta.to_path_buf(),
+                    source,
+                }
+            })?;
         meta_json.push(b'\n');
         write_atomic(weights, &st)?;
         write_atomic(meta, &meta_json)
     }
 
     fn meta_with_kind(&self) -> Meta {
-        Meta { model_kind: Some(self.kind.name().into()), ..self.meta.clone() }
+        Meta {
+            model_kind: Some(self.kind.name().into()),
+            ..self.meta.clone()
+        }
     }
 
     /// A checkpoint with seeded weights drawn like PyTorch's default `nn.Linear` /
@@ -228,13 +285,23 @@ impl Checkpoint {
                     _ => rng.uniform(-bound, bound),
                 })
                 .collect();
-            tensors.insert(spec.name.to_string(), Tensor { shape: spec.shape.to_vec(), data });
+            tensors.insert(
+                spec.name.to_string(),
+                Tensor {
+                    shape: spec.shape.to_vec(),
+                    data,
+                },
+            );
         }
         let mut meta = Meta::untrained("rotated", "cube", 5.0);
         meta.training = serde_json::json!({ "source": "random", "init": "pytorch-uniform" });
         meta.seeds = serde_json::json!({ "weights": seed });
         // Valid by construction (a test passes it through `Checkpoint::new`).
-        Checkpoint { meta, kind, tensors }
+        Checkpoint {
+            meta,
+            kind,
+            tensors,
+        }
     }
 
     /// Which parts the checkpoint carries.

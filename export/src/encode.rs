@@ -25,7 +25,10 @@ pub fn quantize_rows(w: &[f32], cols: usize) -> (Vec<i8>, Vec<f32>) {
         let m = row.iter().fold(0.0f32, |m, v| m.max(v.abs()));
         let s = if m > 0.0 { m / 127.0 } else { 1.0 };
         scales.push(s);
-        q.extend(row.iter().map(|&v| (v / s).round().clamp(-127.0, 127.0) as i8));
+        q.extend(
+            row.iter()
+                .map(|&v| (v / s).round().clamp(-127.0, 127.0) as i8),
+        );
     }
     (q, scales)
 }
@@ -58,13 +61,32 @@ pub fn assemble(
     let mut table = heapless::Vec::new();
     let mut offset = 0u32;
     for t in tensors {
-        let len = u32::try_from(t.bytes.len()).map_err(|_| ExportError::Encode("tensor too large".into()))?;
-        let shape = heapless::Vec::from_slice(&t.shape).map_err(|_| ExportError::Encode(format!("{}: rank > 2", t.name)))?;
-        let entry = TensorEntry { name: &t.name, shape, dtype: t.dtype, offset, len };
-        table.push(entry).map_err(|_| ExportError::Encode("more tensors than MAX_TENSORS".into()))?;
-        offset = offset.checked_add(len).ok_or_else(|| ExportError::Encode("blob too large".into()))?;
+        let len = u32::try_from(t.bytes.len())
+            .map_err(|_| ExportError::Encode("tensor too large".into()))?;
+        let shape = heapless::Vec::from_slice(&t.shape)
+            .map_err(|_| ExportError::Encode(format!("{}: rank > 2", t.name)))?;
+        let entry = TensorEntry {
+            name: &t.name,
+            shape,
+            dtype: t.dtype,
+            offset,
+            len,
+        };
+        table
+            .push(entry)
+            .map_err(|_| ExportError::Encode("more tensors than MAX_TENSORS".into()))?;
+        offset = offset
+            .checked_add(len)
+            .ok_or_else(|| ExportError::Encode("blob too large".into()))?;
     }
-    let header = Header { magic: MAGIC, version: FORMAT_VERSION, kind, precision, obs_clip, tensors: table };
+    let header = Header {
+        magic: MAGIC,
+        version: FORMAT_VERSION,
+        kind,
+        precision,
+        obs_clip,
+        tensors: table,
+    };
     let mut out = postcard::to_allocvec(&header).map_err(|e| ExportError::Encode(e.to_string()))?;
     for t in tensors {
         out.extend_from_slice(&t.bytes);
@@ -75,11 +97,16 @@ pub fn assemble(
 }
 
 /// The stored tensors of `checkpoint` at `precision`, in [`blob::layout`] order.
-pub fn stored_tensors(checkpoint: &Checkpoint, precision: Precision) -> Result<Vec<RawTensor>, ExportError> {
+pub fn stored_tensors(
+    checkpoint: &Checkpoint,
+    precision: Precision,
+) -> Result<Vec<RawTensor>, ExportError> {
     let mut out = Vec::new();
     let mut pending_scales: Option<Vec<f32>> = None;
     for l in blob::layout(checkpoint.kind(), precision) {
-        let t = checkpoint.tensor(l.spec.name).ok_or(ExportError::MissingTensor(l.spec.name))?;
+        let t = checkpoint
+            .tensor(l.spec.name)
+            .ok_or(ExportError::MissingTensor(l.spec.name))?;
         let bytes: Vec<u8> = match (l.dtype, l.is_scale) {
             (DType::I8, _) => {
                 let (q, s) = quantize_rows(&t.data, l.spec.shape[1]);
@@ -87,13 +114,20 @@ pub fn stored_tensors(checkpoint: &Checkpoint, precision: Precision) -> Result<V
                 q.into_iter().map(|v| v as u8).collect()
             }
             (DType::F32, true) => {
-                let s = pending_scales.take().ok_or(ExportError::Encode(format!("{} before its weight", l.name)))?;
+                let s = pending_scales
+                    .take()
+                    .ok_or(ExportError::Encode(format!("{} before its weight", l.name)))?;
                 s.iter().flat_map(|v| v.to_le_bytes()).collect()
             }
             (DType::F32, false) => t.data.iter().flat_map(|v| v.to_le_bytes()).collect(),
         };
         let shape = l.dims[..l.rank].iter().map(|&d| d as u32).collect();
-        out.push(RawTensor { name: l.name.to_string(), shape, dtype: l.dtype, bytes });
+        out.push(RawTensor {
+            name: l.name.to_string(),
+            shape,
+            dtype: l.dtype,
+            bytes,
+        });
     }
     Ok(out)
 }
@@ -105,7 +139,12 @@ pub fn stored_tensors(checkpoint: &Checkpoint, precision: Precision) -> Result<V
 /// [`ExportError::Encode`], or [`ExportError::SelfCheck`] if policy-core rejects the result.
 pub fn encode(checkpoint: &Checkpoint, precision: Precision) -> Result<Vec<u8>, ExportError> {
     let tensors = stored_tensors(checkpoint, precision)?;
-    let blob = assemble(checkpoint.kind(), precision, checkpoint.meta().normalizer_clip, &tensors)?;
+    let blob = assemble(
+        checkpoint.kind(),
+        precision,
+        checkpoint.meta().normalizer_clip,
+        &tensors,
+    )?;
     Policy::from_blob(&blob).map_err(ExportError::SelfCheck)?;
     Ok(blob)
 }
@@ -114,7 +153,11 @@ pub fn encode(checkpoint: &Checkpoint, precision: Precision) -> Result<Vec<u8>, 
 ///
 /// # Errors
 /// As [`encode`], plus [`ExportError::Io`].
-pub fn write_blob(checkpoint: &Checkpoint, precision: Precision, path: &Path) -> Result<Vec<u8>, ExportError> {
+pub fn write_blob(
+    checkpoint: &Checkpoint,
+    precision: Precision,
+    path: &Path,
+) -> Result<Vec<u8>, ExportError> {
     let blob = encode(checkpoint, precision)?;
     write_atomic(path, &blob)?;
     Ok(blob)
@@ -126,7 +169,9 @@ mod tests {
 
     #[test]
     fn quantisation_error_is_at_most_half_a_step() {
-        let w: Vec<f32> = (0..256).map(|i| ((i * 37 % 101) as f32 - 50.0) / 17.0).collect();
+        let w: Vec<f32> = (0..256)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 17.0)
+            .collect();
         let (q, s) = quantize_rows(&w, 64);
         assert_eq!(s.len(), 4);
         for (r, row) in w.chunks(64).enumerate() {

@@ -109,17 +109,38 @@ pub fn inspect(blob: &[u8]) -> Result<Inspection, BlobError> {
 
 impl fmt::Display for Inspection {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let crc = if self.stored_crc == self.computed_crc { "ok" } else { "MISMATCH" };
-        writeln!(f, "format v{}  kind {}  precision {}  obs_clip {}", self.version, self.kind, self.precision, self.obs_clip)?;
+        let crc = if self.stored_crc == self.computed_crc {
+            "ok"
+        } else {
+            "MISMATCH"
+        };
+        writeln!(
+            f,
+            "format v{}  kind {}  precision {}  obs_clip {}",
+            self.version, self.kind, self.precision, self.obs_clip
+        )?;
         writeln!(
             f,
             "size {} B = header {} + data {} + crc 4;  crc {:#010x} ({crc}, computed {:#010x})",
             self.len, self.header_len, self.data_len, self.stored_crc, self.computed_crc
         )?;
-        writeln!(f, "{:<40} {:>12} {:>5} {:>8} {:>8}", "tensor", "shape", "dtype", "offset", "bytes")?;
+        writeln!(
+            f,
+            "{:<40} {:>12} {:>5} {:>8} {:>8}",
+            "tensor", "shape", "dtype", "offset", "bytes"
+        )?;
         for t in &self.tensors {
-            let shape = t.shape.iter().map(u32::to_string).collect::<Vec<_>>().join("x");
-            writeln!(f, "{:<40} {:>12} {:>5} {:>8} {:>8}", t.name, shape, t.dtype, t.offset, t.len)?;
+            let shape = t
+                .shape
+                .iter()
+                .map(u32::to_string)
+                .collect::<Vec<_>>()
+                .join("x");
+            writeln!(
+                f,
+                "{:<40} {:>12} {:>5} {:>8} {:>8}",
+                t.name, shape, t.dtype, t.offset, t.len
+            )?;
         }
         match &self.error {
             None => write!(f, "valid: policy-core accepts this blob"),

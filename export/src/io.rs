@@ -6,7 +6,10 @@ use std::path::Path;
 use crate::ExportError;
 
 pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
-    move |source| ExportError::Io { path: path.to_path_buf(), source }
+    move |source| ExportError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Reads a whole file.
@@ -28,7 +31,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let mut tmp = tempfile::Builder::new().prefix(".export-").tempfile_in(dir).map_err(io_err(path))?;
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".export-")
+        .tempfile_in(dir)
+        .map_err(io_err(path))?;
     tmp.write_all(bytes).map_err(io_err(path))?;
     #[cfg(unix)]
     {
@@ -38,6 +44,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
         tmp.as_file().set_permissions(perms).map_err(io_err(path))?;
     }
     tmp.as_file().sync_all().map_err(io_err(path))?;
-    tmp.persist(path).map_err(|e| ExportError::Io { path: path.to_path_buf(), source: e.error })?;
+    tmp.persist(path).map_err(|e| ExportError::Io {
+        path: path.to_path_buf(),
+        source: e.error,
+    })?;
     Ok(())
 }

@@ -30,7 +30,9 @@ pub use encode::{RawTensor, assemble, crc32, encode, quantize_rows, stored_tenso
 pub use inspect::{Inspection, TableRow, inspect};
 pub use io::{read, write_atomic};
 pub use policy_core::blob::Precision;
-pub use report::{ActionError, Calibration, EPISODE_LEN, LayerError, QuantReport, StepError, quant_report};
+pub use report::{
+    ActionError, Calibration, EPISODE_LEN, LayerError, QuantReport, StepError, quant_report,
+};
 pub use rng::SplitMix64;
 
 /// Everything that can go wrong in export.

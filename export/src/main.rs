@@ -4,11 +4,17 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
-use export::{Calibration, Checkpoint, ExportError, Precision, inspect, quant_report, read, write_atomic, write_blob};
+use export::{
+    Calibration, Checkpoint, ExportError, Precision, inspect, quant_report, read, write_atomic,
+    write_blob,
+};
 use policy_core::ModelKind;
 
 #[derive(Parser)]
-#[command(name = "export", about = "Turn float checkpoints into policy-core blobs, and inspect blobs")]
+#[command(
+    name = "export",
+    about = "Turn float checkpoints into policy-core blobs, and inspect blobs"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -127,7 +133,10 @@ fn report(ck: &Checkpoint, blob: &[u8], args: &CalibrationArgs) -> Result<(), Ex
     let r = quant_report(ck, blob, &cal)?;
     println!("{r}");
     if let Some(path) = &args.report {
-        let json = serde_json::to_vec_pretty(&r).map_err(|source| ExportError::Json { path: path.clone(), source })?;
+        let json = serde_json::to_vec_pretty(&r).map_err(|source| ExportError::Json {
+            path: path.clone(),
+            source,
+        })?;
         write_atomic(path, &json)?;
     }
     Ok(())
@@ -135,7 +144,13 @@ fn report(ck: &Checkpoint, blob: &[u8], args: &CalibrationArgs) -> Result<(), Ex
 
 fn run(cli: Cli) -> Result<ExitCode, ExportError> {
     match cli.command {
-        Command::Quantize { checkpoint, meta, precision, out, calibration } => {
+        Command::Quantize {
+            checkpoint,
+            meta,
+            precision,
+            out,
+            calibration,
+        } => {
             let ck = Checkpoint::load(&checkpoint, &meta)?;
             let blob = write_blob(&ck, precision.into(), &out)?;
             let info = inspect(&blob).map_err(ExportError::SelfCheck)?;
@@ -150,19 +165,33 @@ fn run(cli: Cli) -> Result<ExitCode, ExportError> {
             report(&ck, &blob, &calibration)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Inspect { blob, checkpoint, meta, calibration } => {
+        Command::Inspect {
+            blob,
+            checkpoint,
+            meta,
+            calibration,
+        } => {
             let bytes = read(&blob)?;
             let info = inspect(&bytes).map_err(ExportError::Blob)?;
             println!("{}: {info}", blob.display());
-            if let (Some(c), Some(m)) = (checkpoint, meta) {
-                if info.valid() {
-                    let ck = Checkpoint::load(&c, &m)?;
-                    report(&ck, &bytes, &calibration)?;
-                }
+            if let (Some(c), Some(m)) = (checkpoint, meta)
+                && info.valid()
+            {
+                let ck = Checkpoint::load(&c, &m)?;
+                report(&ck, &bytes, &calibration)?;
             }
-            Ok(if info.valid() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+            Ok(if info.valid() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
         }
-        Command::RandomCheckpoint { kind, seed, checkpoint, meta } => {
+        Command::RandomCheckpoint {
+            kind,
+            seed,
+            checkpoint,
+            meta,
+        } => {
             Checkpoint::random(kind.into(), seed).save(&checkpoint, &meta)?;
             println!("wrote {} and {}", checkpoint.display(), meta.display());
             Ok(ExitCode::SUCCESS)

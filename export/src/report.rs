@@ -29,7 +29,12 @@ impl Calibration {
     /// `n` observations drawn as `mean + std · N(0, 1)` from the checkpoint's normaliser,
     /// i.e. what the normaliser says typical inputs look like.
     pub fn synthetic(checkpoint: &Checkpoint, n: usize, seed: u64) -> Calibration {
-        let get = |name| checkpoint.tensor(name).map(|t| t.data.clone()).unwrap_or_else(|| vec![0.0; OBS_DIM]);
+        let get = |name| {
+            checkpoint
+                .tensor(name)
+                .map(|t| t.data.clone())
+                .unwrap_or_else(|| vec![0.0; OBS_DIM])
+        };
         let (mean, std) = (get("normalizer.mean"), get("normalizer.std"));
         let mut rng = SplitMix64::new(seed);
         let observations = (0..n)
@@ -41,7 +46,10 @@ impl Calibration {
                 o
             })
             .collect();
-        Calibration { source: format!("synthetic({n}, seed {seed})"), observations }
+        Calibration {
+            source: format!("synthetic({n}, seed {seed})"),
+            observations,
+        }
     }
 
     /// Reads a JSON array of 28-float arrays, or JSON lines each holding either a 28-float
@@ -53,25 +61,50 @@ impl Calibration {
     pub fn load(path: &Path) -> Result<Calibration, ExportError> {
         let text = String::from_utf8(read(path)?)
             .map_err(|_| ExportError::Calibration(format!("{}: not UTF-8", path.display())))?;
-        let bad = |line: usize, why: &str| ExportError::Calibration(format!("{}:{line}: {why}", path.display()));
+        let bad = |line: usize, why: &str| {
+            ExportError::Calibration(format!("{}:{line}: {why}", path.display()))
+        };
         let observations = if text.trim_start().starts_with("[[") {
-            let rows: Vec<Vec<f32>> = serde_json::from_str(&text).map_err(|e| bad(1, &e.to_string()))?;
-            rows.into_iter().enumerate().map(|(i, r)| to_obs(&r).ok_or_else(|| bad(i + 1, "not 28 floats"))).collect::<Result<_, _>>()?
+            let rows: Vec<Vec<f32>> =
+                serde_json::from_str(&text).map_err(|e| bad(1, &e.to_string()))?;
+            rows.into_iter()
+                .enumerate()
+                .map(|(i, r)| to_obs(&r).ok_or_else(|| bad(i + 1, "not 28 floats")))
+                .collect::<Result<_, _>>()?
         } else {
             let mut out = Vec::new();
-            for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-                let v: serde_json::Value = serde_json::from_str(line).map_err(|e| bad(i + 1, &e.to_string()))?;
-                out.push(obs_of_value(&v).ok_or_else(|| bad(i + 1, "expected 28 floats or observation(25)+desired_goal(3)"))?);
+            for (i, line) in text
+                .lines()
+                .enumerate()
+                .filter(|(_, l)| !l.trim().is_empty())
+            {
+                let v: serde_json::Value =
+                    serde_json::from_str(line).map_err(|e| bad(i + 1, &e.to_string()))?;
+                out.push(obs_of_value(&v).ok_or_else(|| {
+                    bad(
+                        i + 1,
+                        "expected 28 floats or observation(25)+desired_goal(3)",
+                    )
+                })?);
             }
             out
         };
         if observations.is_empty() {
-            return Err(ExportError::Calibration(format!("{}: no observations", path.display())));
+            return Err(ExportError::Calibration(format!(
+                "{}: no observations",
+                path.display()
+            )));
         }
-        if let Some(i) = observations.iter().position(|o| o.iter().any(|v| !v.is_finite())) {
+        if let Some(i) = observations
+            .iter()
+            .position(|o| o.iter().any(|v| !v.is_finite()))
+        {
             return Err(bad(i + 1, "non-finite value"));
         }
-        Ok(Calibration { source: path.display().to_string(), observations })
+        Ok(Calibration {
+            source: path.display().to_string(),
+            observations,
+        })
     }
 }
 
@@ -80,7 +113,10 @@ fn to_obs(v: &[f32]) -> Option<[f32; OBS_DIM]> {
 }
 
 fn floats(v: &serde_json::Value) -> Option<Vec<f32>> {
-    v.as_array()?.iter().map(|x| x.as_f64().map(|f| f as f32)).collect()
+    v.as_array()?
+        .iter()
+        .map(|x| x.as_f64().map(|f| f as f32))
+        .collect()
 }
 
 fn obs_of_value(v: &serde_json::Value) -> Option<[f32; OBS_DIM]> {
@@ -155,7 +191,10 @@ pub struct QuantReport {
 impl QuantReport {
     /// Largest per-component action error over all heads.
     pub fn max_action_error(&self) -> f32 {
-        self.heads.iter().flat_map(|h| h.max_abs).fold(0.0, f32::max)
+        self.heads
+            .iter()
+            .flat_map(|h| h.max_abs)
+            .fold(0.0, f32::max)
     }
 }
 
@@ -164,10 +203,17 @@ impl QuantReport {
 ///
 /// # Errors
 /// [`ExportError::Blob`] when `blob` is invalid or of another kind; encoding errors.
-pub fn quant_report(checkpoint: &Checkpoint, blob: &[u8], calibration: &Calibration) -> Result<QuantReport, ExportError> {
+pub fn quant_report(
+    checkpoint: &Checkpoint,
+    blob: &[u8],
+    calibration: &Calibration,
+) -> Result<QuantReport, ExportError> {
     let test = Policy::from_blob(blob).map_err(ExportError::Blob)?;
     if test.kind() != checkpoint.kind() {
-        return Err(ExportError::KindMismatch { meta: test.kind(), tensors: checkpoint.kind() });
+        return Err(ExportError::KindMismatch {
+            meta: test.kind(),
+            tensors: checkpoint.kind(),
+        });
     }
     let layers = layer_errors(checkpoint, blob)?;
     let reference_blob = encode(checkpoint, Precision::F32)?;
@@ -179,7 +225,10 @@ pub fn quant_report(checkpoint: &Checkpoint, blob: &[u8], calibration: &Calibrat
         let mut max_abs = [0.0f32; ACTION_DIM];
         let mut sum = [0.0f64; ACTION_DIM];
         for o in obs {
-            let (Ok(a), Ok(b)) = (test.head_action(head, o, None), reference.head_action(head, o, None)) else {
+            let (Ok(a), Ok(b)) = (
+                test.head_action(head, o, None),
+                reference.head_action(head, o, None),
+            ) else {
                 continue;
             };
             for k in 0..ACTION_DIM {
@@ -189,7 +238,11 @@ pub fn quant_report(checkpoint: &Checkpoint, blob: &[u8], calibration: &Calibrat
             }
         }
         let n = obs.len().max(1) as f64;
-        heads.push(ActionError { head: head.name(), max_abs, mean_abs: sum.map(|s| (s / n) as f32) });
+        heads.push(ActionError {
+            head: head.name(),
+            max_abs,
+            mean_abs: sum.map(|s| (s / n) as f32),
+        });
     }
 
     let (mut st, mut sr) = (PolicyState::new(), PolicyState::new());
@@ -202,7 +255,7 @@ pub fn quant_report(checkpoint: &Checkpoint, blob: &[u8], calibration: &Calibrat
     };
     let mut agree = 0usize;
     for (i, o) in obs.iter().enumerate() {
-        if i % EPISODE_LEN == 0 {
+        if i.is_multiple_of(EPISODE_LEN) {
             st.reset();
             sr.reset();
         }
@@ -224,7 +277,8 @@ pub fn quant_report(checkpoint: &Checkpoint, blob: &[u8], calibration: &Calibrat
         if a.behaviour == b.behaviour {
             agree += 1;
             for k in 0..ACTION_DIM {
-                step.action_max_abs[k] = step.action_max_abs[k].max((a.action[k] - b.action[k]).abs());
+                step.action_max_abs[k] =
+                    step.action_max_abs[k].max((a.action[k] - b.action[k]).abs());
             }
         }
     }
@@ -242,14 +296,29 @@ pub fn quant_report(checkpoint: &Checkpoint, blob: &[u8], calibration: &Calibrat
 /// Weight error of every matrix in `blob`, dequantised from the blob's own bytes.
 fn layer_errors(checkpoint: &Checkpoint, blob: &[u8]) -> Result<Vec<LayerError>, ExportError> {
     let raw = blob::parse(blob).map_err(ExportError::Blob)?;
-    let entry = |name: &str| raw.header.tensors.iter().find(|t| t.name == name).and_then(|t| raw.bytes(t));
+    let entry = |name: &str| {
+        raw.header
+            .tensors
+            .iter()
+            .find(|t| t.name == name)
+            .and_then(|t| raw.bytes(t))
+    };
     let mut out = Vec::new();
     for spec in policy_core::arch::tensors(checkpoint.kind()) {
-        let Role::Weight { scale_name } = spec.role else { continue };
-        let Some(orig) = checkpoint.tensor(spec.name) else { continue };
+        let Role::Weight { scale_name } = spec.role else {
+            continue;
+        };
+        let Some(orig) = checkpoint.tensor(spec.name) else {
+            continue;
+        };
         let (rows, cols) = (spec.shape[0], spec.shape[1]);
         let stored: Vec<f32> = match (entry(spec.name), raw.header.precision) {
-            (Some(w), Precision::F32) => w.as_chunks::<4>().0.iter().map(|b| f32::from_le_bytes(*b)).collect(),
+            (Some(w), Precision::F32) => w
+                .as_chunks::<4>()
+                .0
+                .iter()
+                .map(|b| f32::from_le_bytes(*b))
+                .collect(),
             (Some(w), Precision::Int8) => {
                 let scales: Vec<f32> = entry(scale_name)
                     .unwrap_or(&[])
@@ -258,12 +327,21 @@ fn layer_errors(checkpoint: &Checkpoint, blob: &[u8]) -> Result<Vec<LayerError>,
                     .iter()
                     .map(|b| f32::from_le_bytes(*b))
                     .collect();
-                w.iter().enumerate().map(|(i, &q)| f32::from(q as i8) * scales.get(i / cols).copied().unwrap_or(0.0)).collect()
+                w.iter()
+                    .enumerate()
+                    .map(|(i, &q)| {
+                        f32::from(q as i8) * scales.get(i / cols).copied().unwrap_or(0.0)
+                    })
+                    .collect()
             }
             (None, _) => continue,
         };
         let max_scale = match raw.header.precision {
-            Precision::Int8 => orig.data.chunks(cols).map(|r| r.iter().fold(0.0f32, |m, v| m.max(v.abs())) / 127.0).fold(0.0, f32::max),
+            Precision::Int8 => orig
+                .data
+                .chunks(cols)
+                .map(|r| r.iter().fold(0.0f32, |m, v| m.max(v.abs())) / 127.0)
+                .fold(0.0, f32::max),
             Precision::F32 => 0.0,
         };
         let diffs = stored.iter().zip(&orig.data).map(|(a, b)| (a - b).abs());
@@ -282,8 +360,16 @@ fn layer_errors(checkpoint: &Checkpoint, blob: &[u8]) -> Result<Vec<LayerError>,
 
 impl fmt::Display for QuantReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "quantisation error ({} vs checkpoint), calibration {} ({} obs)", self.precision, self.calibration, self.observations)?;
-        writeln!(f, "{:<36} {:>9} {:>11} {:>11} {:>11}", "weight", "shape", "max|dw|", "mean|dw|", "scale/2")?;
+        writeln!(
+            f,
+            "quantisation error ({} vs checkpoint), calibration {} ({} obs)",
+            self.precision, self.calibration, self.observations
+        )?;
+        writeln!(
+            f,
+            "{:<36} {:>9} {:>11} {:>11} {:>11}",
+            "weight", "shape", "max|dw|", "mean|dw|", "scale/2"
+        )?;
         for l in &self.layers {
             writeln!(
                 f,
@@ -295,7 +381,10 @@ impl fmt::Display for QuantReport {
                 l.max_scale / 2.0
             )?;
         }
-        writeln!(f, "action error vs f32, per component (dx dy dz dyaw grip):")?;
+        writeln!(
+            f,
+            "action error vs f32, per component (dx dy dz dyaw grip):"
+        )?;
         for h in &self.heads {
             writeln!(f, "  {:<11} max  {}", h.head, fmt5(&h.max_abs))?;
             writeln!(f, "  {:<11} mean {}", "", fmt5(&h.mean_abs))?;
@@ -314,5 +403,8 @@ impl fmt::Display for QuantReport {
 }
 
 fn fmt5(v: &[f32; ACTION_DIM]) -> String {
-    v.iter().map(|x| format!("{x:.2e}")).collect::<Vec<_>>().join(" ")
+    v.iter()
+        .map(|x| format!("{x:.2e}"))
+        .collect::<Vec<_>>()
+        .join(" ")
 }

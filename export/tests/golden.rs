@@ -23,8 +23,11 @@ fn bless() -> bool {
 }
 
 /// (file stem, kind, seed): the golden checkpoints.
-const CHECKPOINTS: [(&str, ModelKind, u64); 3] =
-    [("deployed", ModelKind::Deployed, 1), ("end_to_end", ModelKind::EndToEnd, 2), ("behaviours", ModelKind::Behaviours, 3)];
+const CHECKPOINTS: [(&str, ModelKind, u64); 3] = [
+    ("deployed", ModelKind::Deployed, 1),
+    ("end_to_end", ModelKind::EndToEnd, 2),
+    ("behaviours", ModelKind::Behaviours, 3),
+];
 
 /// Golden blobs: (checkpoint stem, precision).
 const BLOBS: [(&str, Precision); 5] = [
@@ -36,7 +39,11 @@ const BLOBS: [(&str, Precision); 5] = [
 ];
 
 fn checkpoint(stem: &str) -> Checkpoint {
-    let (_, kind, seed) = CHECKPOINTS.iter().find(|c| c.0 == stem).copied().expect("known stem");
+    let (_, kind, seed) = CHECKPOINTS
+        .iter()
+        .find(|c| c.0 == stem)
+        .copied()
+        .expect("known stem");
     Checkpoint::random(kind, seed)
 }
 
@@ -48,7 +55,10 @@ fn golden_checkpoints_are_the_seeded_generator_output() {
             continue;
         }
         let ck = checkpoint(stem);
-        let (st, meta) = (data_dir().join(format!("{stem}.safetensors")), data_dir().join(format!("{stem}.json")));
+        let (st, meta) = (
+            data_dir().join(format!("{stem}.safetensors")),
+            data_dir().join(format!("{stem}.json")),
+        );
         if bless() {
             ck.save(&st, &meta).unwrap();
         }
@@ -58,7 +68,11 @@ fn golden_checkpoints_are_the_seeded_generator_output() {
             assert_eq!(na, nb);
             assert_eq!(ta, tb, "{stem}: {na}");
         }
-        assert_eq!(std::fs::read(&st).unwrap(), ck.to_safetensors().unwrap(), "{stem}.safetensors bytes");
+        assert_eq!(
+            std::fs::read(&st).unwrap(),
+            ck.to_safetensors().unwrap(),
+            "{stem}.safetensors bytes"
+        );
     }
 }
 
@@ -72,7 +86,11 @@ fn encoder_reproduces_golden_blobs() {
         }
         let golden = std::fs::read(&path).unwrap();
         assert_eq!(blob.len(), golden.len(), "{}", path.display());
-        assert!(blob == golden, "{} differs from the encoder output", path.display());
+        assert!(
+            blob == golden,
+            "{} differs from the encoder output",
+            path.display()
+        );
     }
 }
 
@@ -98,7 +116,10 @@ fn format_md_header_vector_is_the_encoder_output() {
     let raw = policy_core::blob::parse(&blob).unwrap();
     let want = hexdump(&blob[..raw.header_len]);
     let md = std::fs::read_to_string(format_md()).unwrap();
-    let start = md.find(BEGIN).expect("FORMAT.md has the golden header block") + BEGIN.len();
+    let start = md
+        .find(BEGIN)
+        .expect("FORMAT.md has the golden header block")
+        + BEGIN.len();
     let end = start + md[start..].find(END).expect("block is closed");
     if bless() {
         let new = format!("{}{want}{}", &md[..start], &md[end..]);

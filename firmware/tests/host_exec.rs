@@ -230,3 +230,44 @@ fn exec_refuses_a_firmware_running_another_blob() {
         .expect("mismatch refused");
     assert!(err.to_string().contains("blob crc"), "{err}");
 }
+
+/// `serial:` against `firmware-host` behind a pseudo-terminal (made by Python's `pty`
+/// module, skipped when python3 is missing): the same episodes as in process.
+#[test]
+fn serial_controller_over_a_pty_matches_inproc() {
+    // Prints the pty's path, serves until its stdin closes, then stops firmware-host.
+    const SCRIPT: &str = "import os, pty, subprocess, sys\n\
+        m, s = pty.openpty()\n\
+        fw = subprocess.Popen([sys.argv[1], sys.argv[2]], stdin=m, stdout=m, stderr=subprocess.DEVNULL)\n\
+        print(os.ttyname(s), flush=True)\n\
+        sys.stdin.read()\n\
+        fw.kill()\n\
+        fw.wait()\n";
+    let (path, blob) = blob_file(ModelKind::Deployed, Precision::Int8);
+    let Ok(mut py) = Command::new("python3")
+        .args(["-c", SCRIPT, HOST])
+        .arg(&path)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+    else {
+        eprintln!("python3 not found; skipping the pty test");
+        return;
+    };
+    let mut line = String::new();
+    let mut out = std::io::BufReader::new(py.stdout.take().unwrap());
+    std::io::BufRead::read_line(&mut out, &mut line).unwrap();
+    let tty = PathBuf::from(line.trim());
+    let seeds = faults::episode_seeds(6, 2);
+    let inproc = run(&ControllerSpec::Inproc, &blob, Faults::default(), &seeds);
+    let serial = run(
+        &ControllerSpec::Serial(tty),
+        &blob,
+        Faults::default(),
+        &seeds,
+    );
+    drop(py.stdin.take()); // python stops firmware-host and exits
+    let _ = py.wait();
+    assert_eq!(inproc.episodes, serial.episodes);
+    assert_eq!((serial.link.ok, serial.link.harness_safe), (100, 0));
+}

@@ -43,31 +43,57 @@ fn stack_used(f: &dyn Fn()) -> usize {
 }
 
 fn on_big_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
-    std::thread::Builder::new().stack_size(1 << 20).spawn(f).unwrap().join().unwrap()
+    std::thread::Builder::new()
+        .stack_size(1 << 20)
+        .spawn(f)
+        .unwrap()
+        .join()
+        .unwrap()
 }
 
 fn main() {
     // `cargo bench` passes `--bench`; ignore arguments.
     let mut ok = true;
     println!("size_of::<PolicyState>() = {} B", size_of::<PolicyState>());
-    println!("size_of::<Policy>()      = {} B (borrowed views into the blob; can live in a static)", size_of::<Policy<'static>>());
+    println!(
+        "size_of::<Policy>()      = {} B (borrowed views into the blob; can live in a static)",
+        size_of::<Policy<'static>>()
+    );
     println!("size_of::<StepOut>()     = {} B", size_of::<StepOut>());
 
-    for name in ["deployed-int8", "deployed-f32", "behaviours-int8", "end_to_end-int8", "end_to_end-f32"] {
-        let len = std::fs::metadata(format!("{DATA}{name}.blob")).unwrap().len() as usize;
+    for name in [
+        "deployed-int8",
+        "deployed-f32",
+        "behaviours-int8",
+        "end_to_end-int8",
+        "end_to_end-f32",
+    ] {
+        let len = std::fs::metadata(format!("{DATA}{name}.blob"))
+            .unwrap()
+            .len() as usize;
         let note = if name == "deployed-int8" {
             let pass = len <= INT8_BLOB_BUDGET;
             ok &= pass;
-            format!("  (budget {INT8_BLOB_BUDGET} B: {})", if pass { "ok" } else { "EXCEEDED" })
+            format!(
+                "  (budget {INT8_BLOB_BUDGET} B: {})",
+                if pass { "ok" } else { "EXCEEDED" }
+            )
         } else {
             String::new()
         };
-        println!("blob {name:<16} {len:>7} B = {:>6.1} KiB{note}", len as f64 / 1024.0);
+        println!(
+            "blob {name:<16} {len:>7} B = {:>6.1} KiB{note}",
+            len as f64 / 1024.0
+        );
     }
 
     for name in ["deployed-int8", "deployed-f32"] {
         let (baseline, step, noisy, load) = on_big_stack(move || {
-            let blob: &'static [u8] = Box::leak(std::fs::read(format!("{DATA}{name}.blob")).unwrap().into_boxed_slice());
+            let blob: &'static [u8] = Box::leak(
+                std::fs::read(format!("{DATA}{name}.blob"))
+                    .unwrap()
+                    .into_boxed_slice(),
+            );
             let policy = Policy::from_blob(blob).unwrap();
             let obs = [0.3f32; OBS_DIM];
             let baseline = stack_used(&|| {
@@ -79,8 +105,16 @@ fn main() {
             });
             let noisy = stack_used(&|| {
                 let mut s = PolicyState::new();
-                black_box(policy.step_with_noise(black_box(&mut s), black_box(&obs), &[0.5; 5]).ok());
-                black_box(policy.head_action(Head::Grasp, black_box(&obs), Some(&[0.5; 5])).ok());
+                black_box(
+                    policy
+                        .step_with_noise(black_box(&mut s), black_box(&obs), &[0.5; 5])
+                        .ok(),
+                );
+                black_box(
+                    policy
+                        .head_action(Head::Grasp, black_box(&obs), Some(&[0.5; 5]))
+                        .ok(),
+                );
             });
             let load = stack_used(&|| {
                 black_box(Policy::from_blob(black_box(blob)).ok());

@@ -3,6 +3,8 @@
 //!
 //! `cargo bench -p policy-core --bench step`
 
+#![allow(clippy::needless_range_loop)] // index loops read closer to the formulas
+
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -12,7 +14,9 @@ use policy_core::{Head, OBS_DIM, Policy, PolicyState};
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/");
 
 fn observations() -> Vec<[f32; OBS_DIM]> {
-    (0..64).map(|k| std::array::from_fn(|i| (((k * 31 + i * 7) % 97) as f32 / 48.5 - 1.0) * 0.8)).collect()
+    (0..64)
+        .map(|k| std::array::from_fn(|i| (((k * 31 + i * 7) % 97) as f32 / 48.5 - 1.0) * 0.8))
+        .collect()
 }
 
 fn steps(c: &mut Criterion) {
@@ -25,16 +29,24 @@ fn steps(c: &mut Criterion) {
         c.bench_function(&format!("step/{name}"), |b| {
             b.iter(|| {
                 t = t.wrapping_add(1);
-                if t % 50 == 0 {
+                if t.is_multiple_of(50) {
                     state.reset();
                 }
                 black_box(policy.step(&mut state, black_box(&obs[t % 64])).ok())
             })
         });
         c.bench_function(&format!("head_action/{name}"), |b| {
-            b.iter(|| black_box(policy.head_action(Head::Grasp, black_box(&obs[3]), None).ok()))
+            b.iter(|| {
+                black_box(
+                    policy
+                        .head_action(Head::Grasp, black_box(&obs[3]), None)
+                        .ok(),
+                )
+            })
         });
-        c.bench_function(&format!("from_blob/{name}"), |b| b.iter(|| black_box(Policy::from_blob(black_box(&blob)).is_ok())));
+        c.bench_function(&format!("from_blob/{name}"), |b| {
+            b.iter(|| black_box(Policy::from_blob(black_box(&blob)).is_ok()))
+        });
     }
 }
 
@@ -55,7 +67,9 @@ fn matvec_aligned<const C: usize>(w: &[f32], b: &[f32], x: &[f32; C], y: &mut [f
 }
 
 fn zero_copy_cost(c: &mut Criterion) {
-    let w: Vec<f32> = (0..128 * 128).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01).collect();
+    let w: Vec<f32> = (0..128 * 128)
+        .map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01)
+        .collect();
     let bias = vec![0.1f32; 128];
     let wle: Vec<Le32> = w.iter().map(|v| v.to_le_bytes()).collect();
     let ble: Vec<Le32> = bias.iter().map(|v| v.to_le_bytes()).collect();

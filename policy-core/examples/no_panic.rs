@@ -33,7 +33,12 @@ fn step_with_noise(
 
 #[no_panic]
 #[inline(never)]
-fn head_action(p: &Policy<'_>, head: Head, obs: &[f32; OBS_DIM], noise: Option<&[f32; ACTION_DIM]>) -> Result<HeadOut, StepError> {
+fn head_action(
+    p: &Policy<'_>,
+    head: Head,
+    obs: &[f32; OBS_DIM],
+    noise: Option<&[f32; ACTION_DIM]>,
+) -> Result<HeadOut, StepError> {
     p.head_action(head, obs, noise)
 }
 
@@ -64,6 +69,10 @@ fn main() {
             let _ = step_with_noise(&p, &mut s, &obs, &[0.1; ACTION_DIM]);
             let _ = head_action(&p, Head::EndToEnd, &obs, None);
         }
-        println!("{:?} {:?}: 100 steps ok, checksum {sum:.6}", p.kind(), p.precision());
+        println!(
+            "{:?} {:?}: 100 steps ok, checksum {sum:.6}",
+            p.kind(),
+            p.precision()
+        );
     }
 }

@@ -29,7 +29,7 @@ fn main() {
     let mut state = PolicyState::new();
     let mut sum = 0.0f32;
     for t in 0..n {
-        if t % 50 == 0 {
+        if t.is_multiple_of(50) {
             state.reset();
         }
         let out = policy.step(black_box(&mut state), black_box(&obs[t % obs.len()]));

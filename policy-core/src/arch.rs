@@ -94,7 +94,8 @@ impl Head {
     /// Number of heads defined by the architecture.
     pub const COUNT: usize = 4;
     /// All heads in tensor-table order.
-    pub const ALL: [Head; Head::COUNT] = [Head::Approach, Head::Grasp, Head::Retract, Head::EndToEnd];
+    pub const ALL: [Head; Head::COUNT] =
+        [Head::Approach, Head::Grasp, Head::Retract, Head::EndToEnd];
 
     /// Position in [`Head::ALL`].
     pub const fn index(self) -> usize {
@@ -141,7 +142,11 @@ pub enum ModelKind {
 
 impl ModelKind {
     /// All kinds, in wire-discriminant order.
-    pub const ALL: [ModelKind; 3] = [ModelKind::Deployed, ModelKind::EndToEnd, ModelKind::Behaviours];
+    pub const ALL: [ModelKind; 3] = [
+        ModelKind::Deployed,
+        ModelKind::EndToEnd,
+        ModelKind::Behaviours,
+    ];
 
     /// Whether tensors of `part` belong to this kind.
     pub const fn has(self, part: Part) -> bool {
@@ -241,14 +246,21 @@ macro_rules! weight {
             name: concat!($name, ".weight"),
             shape: &[$rows, $cols],
             part: $part,
-            role: Role::Weight { scale_name: concat!($name, ".weight_scale") },
+            role: Role::Weight {
+                scale_name: concat!($name, ".weight_scale"),
+            },
         }
     };
 }
 
 macro_rules! vector {
     ($name:expr, $len:expr, $part:expr, $role:expr) => {
-        TensorSpec { name: $name, shape: &[$len], part: $part, role: $role }
+        TensorSpec {
+            name: $name,
+            shape: &[$len],
+            part: $part,
+            role: $role,
+        }
     };
 }
 
@@ -259,16 +271,30 @@ macro_rules! head {
                 name: concat!("heads.", $h, ".mean.weight"),
                 shape: &[ACTION_DIM, FEATURE_DIM],
                 part: Part::Head($head),
-                role: Role::Weight { scale_name: concat!("heads.", $h, ".mean.weight_scale") },
+                role: Role::Weight {
+                    scale_name: concat!("heads.", $h, ".mean.weight_scale"),
+                },
             },
-            vector!(concat!("heads.", $h, ".mean.bias"), ACTION_DIM, Part::Head($head), Role::Bias),
+            vector!(
+                concat!("heads.", $h, ".mean.bias"),
+                ACTION_DIM,
+                Part::Head($head),
+                Role::Bias
+            ),
             TensorSpec {
                 name: concat!("heads.", $h, ".log_std.weight"),
                 shape: &[ACTION_DIM, FEATURE_DIM],
                 part: Part::Head($head),
-                role: Role::Weight { scale_name: concat!("heads.", $h, ".log_std.weight_scale") },
+                role: Role::Weight {
+                    scale_name: concat!("heads.", $h, ".log_std.weight_scale"),
+                },
             },
-            vector!(concat!("heads.", $h, ".log_std.bias"), ACTION_DIM, Part::Head($head), Role::Bias),
+            vector!(
+                concat!("heads.", $h, ".log_std.bias"),
+                ACTION_DIM,
+                Part::Head($head),
+                Role::Bias
+            ),
         ]
     };
 }
@@ -307,18 +333,37 @@ pub const TENSORS: [TensorSpec; 30] = [
         name: "arbiter.lstm.weight_ih",
         shape: &[LSTM_GATES, FEATURE_DIM],
         part: Part::Arbiter,
-        role: Role::Weight { scale_name: "arbiter.lstm.weight_ih_scale" },
+        role: Role::Weight {
+            scale_name: "arbiter.lstm.weight_ih_scale",
+        },
     },
     TensorSpec {
         name: "arbiter.lstm.weight_hh",
         shape: &[LSTM_GATES, LSTM_HIDDEN],
         part: Part::Arbiter,
-        role: Role::Weight { scale_name: "arbiter.lstm.weight_hh_scale" },
+        role: Role::Weight {
+            scale_name: "arbiter.lstm.weight_hh_scale",
+        },
     },
-    vector!("arbiter.lstm.bias_ih", LSTM_GATES, Part::Arbiter, Role::Bias),
-    vector!("arbiter.lstm.bias_hh", LSTM_GATES, Part::Arbiter, Role::Bias),
+    vector!(
+        "arbiter.lstm.bias_ih",
+        LSTM_GATES,
+        Part::Arbiter,
+        Role::Bias
+    ),
+    vector!(
+        "arbiter.lstm.bias_hh",
+        LSTM_GATES,
+        Part::Arbiter,
+        Role::Bias
+    ),
     weight!("arbiter.actor", N_BEHAVIOURS, LSTM_HIDDEN, Part::Arbiter),
-    vector!("arbiter.actor.bias", N_BEHAVIOURS, Part::Arbiter, Role::Bias),
+    vector!(
+        "arbiter.actor.bias",
+        N_BEHAVIOURS,
+        Part::Arbiter,
+        Role::Bias
+    ),
     weight!("arbiter.critic", 1, LSTM_HIDDEN, Part::Arbiter),
     vector!("arbiter.critic.bias", 1, Part::Arbiter, Role::Bias),
 ];
@@ -352,7 +397,9 @@ mod tests {
         assert_eq!(TENSORS[22].shape, &[128, 128]);
         assert_eq!(
             TENSORS[22].role,
-            Role::Weight { scale_name: "arbiter.lstm.weight_ih_scale" }
+            Role::Weight {
+                scale_name: "arbiter.lstm.weight_ih_scale"
+            }
         );
         assert_eq!(TENSORS[23].name, "arbiter.lstm.weight_hh");
         assert_eq!(TENSORS[23].shape, &[128, 32]);
@@ -366,7 +413,10 @@ mod tests {
             }
             if let Role::Weight { scale_name } = a.role {
                 assert_eq!(a.shape.len(), 2);
-                let stem = a.name.strip_suffix("weight").or(a.name.strip_suffix("weight_ih"));
+                let stem = a
+                    .name
+                    .strip_suffix("weight")
+                    .or(a.name.strip_suffix("weight_ih"));
                 let stem = stem.or(a.name.strip_suffix("weight_hh")).unwrap();
                 assert!(scale_name.starts_with(stem) && scale_name.ends_with("_scale"));
             } else {
@@ -383,7 +433,10 @@ mod tests {
         let arbiter = 128 * 128 + 128 * 32 + 2 * 128 + 3 * 32 + 3 + 32 + 1;
         assert_eq!(count(ModelKind::EndToEnd), 56 + features + head);
         assert_eq!(count(ModelKind::Behaviours), 56 + features + 3 * head);
-        assert_eq!(count(ModelKind::Deployed), 56 + features + 3 * head + arbiter);
+        assert_eq!(
+            count(ModelKind::Deployed),
+            56 + features + 3 * head + arbiter
+        );
         assert_eq!(tensors(ModelKind::Deployed).count(), 26);
         assert_eq!(tensors(ModelKind::EndToEnd).count(), 10);
     }

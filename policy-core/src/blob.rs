@@ -184,24 +184,40 @@ impl fmt::Display for BlobError {
             BlobError::Truncated => f.write_str("blob is truncated"),
             BlobError::BadMagic => f.write_str("not a policy blob (bad magic)"),
             BlobError::UnsupportedVersion { found } => {
-                write!(f, "unsupported format version {found} (this decoder reads {FORMAT_VERSION})")
+                write!(
+                    f,
+                    "unsupported format version {found} (this decoder reads {FORMAT_VERSION})"
+                )
             }
             BlobError::CrcMismatch { stored, computed } => {
-                write!(f, "CRC mismatch: stored {stored:#010x}, computed {computed:#010x}")
+                write!(
+                    f,
+                    "CRC mismatch: stored {stored:#010x}, computed {computed:#010x}"
+                )
             }
             BlobError::MalformedHeader => f.write_str("malformed header"),
             BlobError::BadClip => f.write_str("observation clip is not finite and positive"),
             BlobError::MissingTensor { name } => write!(f, "missing tensor {name}"),
-            BlobError::UnexpectedTensor { index } => write!(f, "unexpected tensor at table index {index}"),
-            BlobError::TensorOutOfOrder { index } => write!(f, "tensor at table index {index} is out of order"),
+            BlobError::UnexpectedTensor { index } => {
+                write!(f, "unexpected tensor at table index {index}")
+            }
+            BlobError::TensorOutOfOrder { index } => {
+                write!(f, "tensor at table index {index} is out of order")
+            }
             BlobError::ShapeMismatch { name } => write!(f, "shape mismatch for {name}"),
             BlobError::DTypeMismatch { name } => write!(f, "dtype mismatch for {name}"),
             BlobError::BadOffset { name } => write!(f, "bad offset for {name}"),
             BlobError::BadLength { name } => write!(f, "bad byte length for {name}"),
             BlobError::TrailingData => f.write_str("data follows the last tensor"),
-            BlobError::NonFiniteWeight { name, index } => write!(f, "non-finite value in {name}[{index}]"),
-            BlobError::BadScale { name, index } => write!(f, "scale {name}[{index}] is not finite and positive"),
-            BlobError::BadNormalizer { index } => write!(f, "normalizer.std[{index}] is not positive"),
+            BlobError::NonFiniteWeight { name, index } => {
+                write!(f, "non-finite value in {name}[{index}]")
+            }
+            BlobError::BadScale { name, index } => {
+                write!(f, "scale {name}[{index}] is not finite and positive")
+            }
+            BlobError::BadNormalizer { index } => {
+                write!(f, "normalizer.std[{index}] is not positive")
+            }
         }
     }
 }
@@ -262,9 +278,14 @@ fn split(blob: &[u8]) -> Result<(&[u8], u32), BlobError> {
         return Err(BlobError::BadMagic);
     }
     if prefix.version != FORMAT_VERSION {
-        return Err(BlobError::UnsupportedVersion { found: prefix.version });
+        return Err(BlobError::UnsupportedVersion {
+            found: prefix.version,
+        });
     }
-    let split = blob.len().checked_sub(CRC_LEN).ok_or(BlobError::Truncated)?;
+    let split = blob
+        .len()
+        .checked_sub(CRC_LEN)
+        .ok_or(BlobError::Truncated)?;
     let (body, crc) = blob.split_at_checked(split).ok_or(BlobError::Truncated)?;
     match crc.first_chunk::<CRC_LEN>() {
         Some(c) => Ok((body, u32::from_le_bytes(*c))),
@@ -272,9 +293,19 @@ fn split(blob: &[u8]) -> Result<(&[u8], u32), BlobError> {
     }
 }
 
-fn decode<'a>(body: &'a [u8], stored_crc: u32, computed_crc: u32) -> Result<RawBlob<'a>, BlobError> {
+fn decode<'a>(
+    body: &'a [u8],
+    stored_crc: u32,
+    computed_crc: u32,
+) -> Result<RawBlob<'a>, BlobError> {
     let (header, data) = postcard::take_from_bytes::<Header<'a>>(body).map_err(header_error)?;
-    Ok(RawBlob { header, header_len: body.len() - data.len(), data, stored_crc, computed_crc })
+    Ok(RawBlob {
+        header,
+        header_len: body.len() - data.len(),
+        data,
+        stored_crc,
+        computed_crc,
+    })
 }
 
 /// Parses magic, version and header, and computes the CRC, without checking the CRC or
@@ -349,7 +380,10 @@ pub fn layout(kind: ModelKind, precision: Precision) -> impl Iterator<Item = Lay
         };
         match (spec.role, precision) {
             (Role::Weight { scale_name }, Precision::Int8) => [
-                Some(LayoutEntry { dtype: DType::I8, ..base }),
+                Some(LayoutEntry {
+                    dtype: DType::I8,
+                    ..base
+                }),
                 Some(LayoutEntry {
                     name: scale_name,
                     is_scale: true,
@@ -390,7 +424,11 @@ pub(crate) fn validate<'a>(
             });
         }
         let shape_ok = got.shape.len() == want.rank
-            && got.shape.iter().zip(&want.dims).all(|(&g, &w)| usize::try_from(g) == Ok(w));
+            && got
+                .shape
+                .iter()
+                .zip(&want.dims)
+                .all(|(&g, &w)| usize::try_from(g) == Ok(w));
         if !shape_ok {
             return Err(BlobError::ShapeMismatch { name: want.name });
         }
@@ -431,7 +469,7 @@ fn check_values(entry: &LayoutEntry, bytes: &[u8]) -> Result<(), BlobError> {
             }
         } else if !v.is_finite() {
             return Err(BlobError::NonFiniteWeight { name, index });
-        } else if is_std && !(v > 0.0) {
+        } else if is_std && v <= 0.0 {
             return Err(BlobError::BadNormalizer { index });
         }
     }
@@ -444,8 +482,9 @@ mod tests {
 
     #[test]
     fn int8_layout_interleaves_scales_after_weights() {
-        let names: heapless::Vec<&str, 48> =
-            layout(ModelKind::EndToEnd, Precision::Int8).map(|l| l.name).collect();
+        let names: heapless::Vec<&str, 48> = layout(ModelKind::EndToEnd, Precision::Int8)
+            .map(|l| l.name)
+            .collect();
         assert_eq!(
             names.as_slice(),
             [
@@ -473,11 +512,23 @@ mod tests {
     fn short_or_foreign_inputs_are_typed_errors() {
         assert_eq!(parse(b"").unwrap_err(), BlobError::Truncated);
         assert_eq!(parse(b"SBP").unwrap_err(), BlobError::Truncated);
-        assert_eq!(parse(b"SBPX\x01\x00\x00\x00\x00").unwrap_err(), BlobError::BadMagic);
+        assert_eq!(
+            parse(b"SBPX\x01\x00\x00\x00\x00").unwrap_err(),
+            BlobError::BadMagic
+        );
         assert_eq!(parse(b"SBPL").unwrap_err(), BlobError::Truncated);
-        assert_eq!(parse(b"SBPL\x02\0\0\0\0\0\0\0").unwrap_err(), BlobError::UnsupportedVersion { found: 2 });
+        assert_eq!(
+            parse(b"SBPL\x02\0\0\0\0\0\0\0").unwrap_err(),
+            BlobError::UnsupportedVersion { found: 2 }
+        );
         // Version as a two-byte varint (0x80 0x01 = 128).
-        assert_eq!(parse(b"SBPL\x80\x01\0\0\0\0\0").unwrap_err(), BlobError::UnsupportedVersion { found: 128 });
-        assert_eq!(parse(b"SBPL\x01\0\0\0\0").unwrap_err(), BlobError::Truncated);
+        assert_eq!(
+            parse(b"SBPL\x80\x01\0\0\0\0\0").unwrap_err(),
+            BlobError::UnsupportedVersion { found: 128 }
+        );
+        assert_eq!(
+            parse(b"SBPL\x01\0\0\0\0").unwrap_err(),
+            BlobError::Truncated
+        );
     }
 }

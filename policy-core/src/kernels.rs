@@ -21,7 +21,10 @@ pub(crate) fn le(b: &Le32) -> f32 {
 }
 
 /// Dot product of a row of little-endian f32 weights with `x`.
-#[inline(always)]
+///
+/// Out of line on purpose: inlined into the row loop, LLVM vectorises across rows with
+/// broadcast inputs spilled to an 800-byte stack frame, which is both slower and too big.
+#[inline(never)]
 pub fn dot_f32(row: &[Le32], x: &[f32]) -> f32 {
     let (rc, rt) = row.as_chunks::<LANES>();
     let (xc, xt) = x.as_chunks::<LANES>();
@@ -67,11 +70,11 @@ pub fn dot_i8(row: &[u8], x: &[i16], last: &[i16; LANES]) -> i32 {
             acc[k] = acc[k].wrapping_add((w[k] as i8 as i32).wrapping_mul(v[k] as i32));
         }
     }
-    if row.len() % LANES != 0 {
-        if let Some(w) = row.last_chunk::<LANES>() {
-            for k in 0..LANES {
-                acc[k] = acc[k].wrapping_add((w[k] as i8 as i32).wrapping_mul(last[k] as i32));
-            }
+    if !row.len().is_multiple_of(LANES)
+        && let Some(w) = row.last_chunk::<LANES>()
+    {
+        for k in 0..LANES {
+            acc[k] = acc[k].wrapping_add((w[k] as i8 as i32).wrapping_mul(last[k] as i32));
         }
     }
     acc.iter().fold(0i32, |a, &b| a.wrapping_add(b))
@@ -102,29 +105,40 @@ pub struct QuantAct<const C: usize> {
 
 impl<const C: usize> QuantAct<C> {
     /// All zeros; what the f32 path passes where it needs no quantised input.
-    pub const ZERO: Self = QuantAct { q: [0; C], scale: 0.0 };
+    pub const ZERO: Self = QuantAct {
+        q: [0; C],
+        scale: 0.0,
+    };
 
     /// Quantises finite `x` symmetrically to 16 bits. The relative error of each element is
     /// at most `1 / 65534` of `max|x|`, far below the int8 weight error.
     #[inline(always)]
     pub fn new(x: &[f32; C]) -> Self {
+        let mut a = Self::ZERO;
+        a.set(x);
+        a
+    }
+
+    /// [`QuantAct::new`] in place.
+    #[inline(always)]
+    pub fn set(&mut self, x: &[f32; C]) {
         let m = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        if !(m > 0.0) {
-            return Self::ZERO;
+        if m <= 0.0 || !m.is_finite() {
+            *self = Self::ZERO;
+            return;
         }
         let inv = ACT_Q_MAX / m;
-        let mut q = [0i16; C];
-        for (d, &v) in q.iter_mut().zip(x) {
+        for (d, &v) in self.q.iter_mut().zip(x) {
             let t = v * inv;
             // Round half away from zero; `as` saturates, so no value can wrap.
             *d = (t + 0.5f32.copysign(t)) as i16;
         }
-        QuantAct { q, scale: m / ACT_Q_MAX }
+        self.scale = m / ACT_Q_MAX;
     }
 }
 
 /// `y = W x + b` (or `y += W x + b` when `ADD`) with f32 weights, `W` row-major `[y.len()][C]`.
-#[inline(never)]
+#[inline(always)]
 pub fn matvec_f32<const C: usize, const ADD: bool>(
     w: &[Le32],
     b: &[Le32],
@@ -219,7 +233,11 @@ mod tests {
             }
             w[0] = 0x80; // -128, the one value symmetric quantisation never writes
             for (i, v) in x.iter_mut().enumerate() {
-                *v = if i % 3 == 0 { i16::MAX } else { -(i as i16) * 800 };
+                *v = if i.is_multiple_of(3) {
+                    i16::MAX
+                } else {
+                    -(i as i16) * 800
+                };
             }
             let q = QuantAct { q: x, scale: 1.0 };
             let one = [1.0f32.to_le_bytes(); 3];
@@ -227,7 +245,9 @@ mod tests {
             let mut y = [0.0f32; 3];
             matvec_i8::<C, false>(&w[..rows * C], &one, &zero, &q, &mut y);
             for r in 0..rows {
-                let naive: i64 = (0..C).map(|j| (w[r * C + j] as i8 as i64) * x[j] as i64).sum();
+                let naive: i64 = (0..C)
+                    .map(|j| (w[r * C + j] as i8 as i64) * x[j] as i64)
+                    .sum();
                 let rel = (y[r] as f64 - naive as f64).abs() / (naive as f64).abs().max(1.0);
                 assert!(rel < 1e-6, "C={C} row {r}: {} vs {naive}", y[r]);
                 let exact = dot_i8(&w[r * C..(r + 1) * C], &x, &last_window(&x));

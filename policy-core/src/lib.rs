@@ -27,9 +27,11 @@
 //!   allocations.
 //! - **No panics on the step path.** Kernels iterate with `zip` over chunks (no indexing
 //!   that could fail), integer sums wrap by construction, and float-to-int casts saturate.
-//!   `examples/no_panic.rs` wraps `step` in `#[no_panic]`: its release build fails to link
-//!   if any panic path survives (`cargo build -p policy-core --release --example no_panic
-//!   --features check-no-panic`).
+//!   `examples/no_panic.rs` wraps `step` in `#[no_panic]`: its whole-program release build
+//!   fails to link if any panic path survives (`CARGO_PROFILE_RELEASE_LTO=fat cargo build
+//!   -p policy-core --release --example no_panic --features check-no-panic`), and
+//!   `examples/firmware --features panic-never` does the same for a whole image,
+//!   `from_blob` included.
 //! - **No unsafe.** `#![forbid(unsafe_code)]`.
 //! - **f32 only.** No `f64` appears in the source (`tests/source_rules.rs` checks), so
 //!   single-precision FPUs never fall back to soft-float doubles.
@@ -38,8 +40,9 @@
 //!   documented fallback. Every malformed blob gives a typed [`BlobError`] (fuzzed, and
 //!   100,000 mutated blobs in `tests/mutated_blobs.rs`).
 //!
-//! Memory figures (measured by `cargo bench -p policy-core --bench footprint`) and the
-//! firmware example are in `README.md`.
+//! Memory (measured by `cargo bench -p policy-core --bench footprint`): `PolicyState` is
+//! 264 bytes and an int8 `step` uses 1.8 KiB of stack, state included; the deployed int8
+//! blob is 49 KiB of flash. Details and the firmware example are in `README.md`.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]

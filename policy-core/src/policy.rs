@@ -15,7 +15,11 @@ pub const SAFE_ACTION: [f32; ACTION_DIM] = [0.0; ACTION_DIM];
 /// Hold position and keep the gripper where it was commanded last, so a grasped object is
 /// not dropped. A non-finite `last_gripper` becomes 0; others are clamped to `[-1, 1]`.
 pub fn safe_action(last_gripper: f32) -> [f32; ACTION_DIM] {
-    let g = if last_gripper.is_finite() { last_gripper.max(-1.0).min(1.0) } else { 0.0 };
+    let g = if last_gripper.is_finite() {
+        last_gripper.clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
     let mut a = SAFE_ACTION;
     a[GRIPPER] = g;
     a
@@ -112,8 +116,12 @@ pub enum StepError {
 impl fmt::Display for StepError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
-            StepError::NonFiniteInput { index } => write!(f, "input component {index} is not finite"),
-            StepError::NonFiniteNoise { index } => write!(f, "noise component {index} is not finite"),
+            StepError::NonFiniteInput { index } => {
+                write!(f, "input component {index} is not finite")
+            }
+            StepError::NonFiniteNoise { index } => {
+                write!(f, "noise component {index} is not finite")
+            }
             StepError::NonFiniteOutput => f.write_str("network output is not finite"),
             StepError::HeadMissing { head } => write!(f, "model has no {} head", head.name()),
         }
@@ -146,7 +154,10 @@ impl<'a> Linear<'a> {
                 scale: scale.get(r0..r1).unwrap_or(&[]),
             },
         };
-        Linear { w, b: self.b.get(r0..r1).unwrap_or(&[]) }
+        Linear {
+            w,
+            b: self.b.get(r0..r1).unwrap_or(&[]),
+        }
     }
 }
 
@@ -156,6 +167,8 @@ impl<'a> Linear<'a> {
 trait Kern {
     type Act<const C: usize>;
     fn act<const C: usize>(x: &[f32; C]) -> Self::Act<C>;
+    fn act_into<const C: usize>(x: &[f32; C], out: &mut Self::Act<C>);
+    fn zero<const C: usize>() -> Self::Act<C>;
     fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &Self::Act<C>, y: &mut [f32]);
 }
 
@@ -167,6 +180,14 @@ impl Kern for F32K {
     #[inline(always)]
     fn act<const C: usize>(x: &[f32; C]) -> [f32; C] {
         *x
+    }
+    #[inline(always)]
+    fn act_into<const C: usize>(x: &[f32; C], out: &mut [f32; C]) {
+        *out = *x;
+    }
+    #[inline(always)]
+    fn zero<const C: usize>() -> [f32; C] {
+        [0.0; C]
     }
     #[inline(always)]
     fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &[f32; C], y: &mut [f32]) {
@@ -182,6 +203,14 @@ impl Kern for I8K {
     #[inline(always)]
     fn act<const C: usize>(x: &[f32; C]) -> QuantAct<C> {
         QuantAct::new(x)
+    }
+    #[inline(always)]
+    fn act_into<const C: usize>(x: &[f32; C], out: &mut QuantAct<C>) {
+        out.set(x);
+    }
+    #[inline(always)]
+    fn zero<const C: usize>() -> QuantAct<C> {
+        QuantAct::ZERO
     }
     #[inline(always)]
     fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &QuantAct<C>, y: &mut [f32]) {
@@ -247,7 +276,11 @@ impl<'a> Policy<'a> {
         let mut scales: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
         blob::validate(&raw, |entry, bytes| {
             let slot = TENSORS.iter().position(|t| t.name == entry.spec.name);
-            let table = if entry.is_scale { &mut scales } else { &mut tensors };
+            let table = if entry.is_scale {
+                &mut scales
+            } else {
+                &mut tensors
+            };
             if let Some(s) = slot.and_then(|i| table.get_mut(i)) {
                 *s = bytes;
             }
@@ -269,12 +302,21 @@ impl<'a> Policy<'a> {
         for (slot, head) in heads.iter_mut().zip(Head::ALL) {
             if kind.has_head(head) {
                 let base = HEADS + 4 * head.index();
-                *slot = Some(GaussHead { mean: linear(base), log_std: linear(base + 2) });
+                *slot = Some(GaussHead {
+                    mean: linear(base),
+                    log_std: linear(base + 2),
+                });
             }
         }
         let arbiter = (kind == ModelKind::Deployed).then(|| Arbiter {
-            ih: Linear { b: f32s(LSTM_B_IH), ..linear(LSTM_IH) },
-            hh: Linear { b: f32s(LSTM_B_HH), ..linear(LSTM_HH) },
+            ih: Linear {
+                b: f32s(LSTM_B_IH),
+                ..linear(LSTM_IH)
+            },
+            hh: Linear {
+                b: f32s(LSTM_B_HH),
+                ..linear(LSTM_HH)
+            },
             actor: linear(ACTOR),
             critic: linear(CRITIC),
         });
@@ -325,7 +367,11 @@ impl<'a> Policy<'a> {
     /// # Errors
     /// [`StepError::NonFiniteInput`] or [`StepError::NonFiniteOutput`]; `state` is then
     /// unchanged and [`PolicyState::safe_action`] is the action to send.
-    pub fn step(&self, state: &mut PolicyState, obs: &[f32; OBS_DIM]) -> Result<StepOut, StepError> {
+    pub fn step(
+        &self,
+        state: &mut PolicyState,
+        obs: &[f32; OBS_DIM],
+    ) -> Result<StepOut, StepError> {
         match self.precision {
             Precision::F32 => self.step_k::<F32K>(state, obs, None),
             Precision::Int8 => self.step_k::<I8K>(state, obs, None),
@@ -356,8 +402,8 @@ impl<'a> Policy<'a> {
         check_finite(obs).map_err(|index| StepError::NonFiniteInput { index })?;
         let mut f = [0.0f32; FEATURE_DIM];
         match self.precision {
-            Precision::F32 => self.features_into::<F32K>(obs, &mut f),
-            Precision::Int8 => self.features_into::<I8K>(obs, &mut f),
+            Precision::F32 => self.features_into::<F32K>(obs, &mut f, &mut F32K::zero()),
+            Precision::Int8 => self.features_into::<I8K>(obs, &mut f, &mut I8K::zero()),
         }
         check_finite(&f).map_err(|_| StepError::NonFiniteOutput)?;
         Ok(f)
@@ -403,12 +449,21 @@ impl<'a> Policy<'a> {
     }
 
     fn head(&self, head: Head) -> Result<&GaussHead<'a>, StepError> {
-        self.heads.get(head.index()).and_then(Option::as_ref).ok_or(StepError::HeadMissing { head })
+        self.heads
+            .get(head.index())
+            .and_then(Option::as_ref)
+            .ok_or(StepError::HeadMissing { head })
     }
 
-    /// Normalise, clip, two ELU layers; `out` receives the features.
-    #[inline(never)]
-    fn features_into<K: Kern>(&self, obs: &[f32; OBS_DIM], out: &mut [f32; FEATURE_DIM]) {
+    /// Normalise, clip, two ELU layers. `f` receives the f32 features; `act` is scratch for
+    /// the hidden layer's input and ends holding the features as the next layers read them.
+    #[inline(always)]
+    fn features_into<K: Kern>(
+        &self,
+        obs: &[f32; OBS_DIM],
+        f: &mut [f32; FEATURE_DIM],
+        act: &mut K::Act<FEATURE_DIM>,
+    ) {
         let [l0, l2] = &self.features;
         {
             let mut n = [0.0f32; OBS_DIM];
@@ -416,25 +471,26 @@ impl<'a> Policy<'a> {
             for (((d, &o), m), s) in n.iter_mut().zip(obs).zip(self.norm_mean).zip(self.norm_std) {
                 *d = ((o - le(m)) / le(s)).max(-clip).min(clip);
             }
-            K::apply::<OBS_DIM, false>(l0, &K::act(&n), out);
+            K::apply::<OBS_DIM, false>(l0, &K::act(&n), f);
         }
-        out.iter_mut().for_each(|v| *v = elu(*v));
-        // The second layer reads its input from `a` and overwrites `out`: no second buffer.
-        let a = K::act(out);
-        K::apply::<FEATURE_DIM, false>(l2, &a, out);
-        out.iter_mut().for_each(|v| *v = elu(*v));
+        f.iter_mut().for_each(|v| *v = elu(*v));
+        K::act_into(f, act);
+        K::apply::<FEATURE_DIM, false>(l2, act, f);
+        f.iter_mut().for_each(|v| *v = elu(*v));
+        K::act_into(f, act);
     }
 
-    /// Features as the next layers read them; the f32 features die here.
+    /// Features as the next layers read them, written to `out`; the f32 features die here.
+    /// Returns whether they are finite.
     #[inline(never)]
-    fn features_act<K: Kern>(&self, obs: &[f32; OBS_DIM]) -> Result<K::Act<FEATURE_DIM>, StepError> {
+    fn features_act<K: Kern>(&self, obs: &[f32; OBS_DIM], out: &mut K::Act<FEATURE_DIM>) -> bool {
         let mut f = [0.0f32; FEATURE_DIM];
-        self.features_into::<K>(obs, &mut f);
-        check_finite(&f).map_err(|_| StepError::NonFiniteOutput)?;
-        Ok(K::act(&f))
+        self.features_into::<K>(obs, &mut f, out);
+        check_finite(&f).is_ok()
     }
 
-    #[inline(always)]
+    /// One instance per precision, each with its own (small) frame.
+    #[inline(never)]
     fn step_k<K: Kern>(
         &self,
         state: &mut PolicyState,
@@ -445,7 +501,10 @@ impl<'a> Policy<'a> {
         if let Some(n) = noise {
             check_finite(n).map_err(|index| StepError::NonFiniteNoise { index })?;
         }
-        let fa = self.features_act::<K>(obs)?;
+        let mut fa = K::zero::<FEATURE_DIM>();
+        if !self.features_act::<K>(obs, &mut fa) {
+            return Err(StepError::NonFiniteOutput);
+        }
         let mut h = state.h;
         let mut c = state.c;
         let (behaviour, probabilities, value) = match (&self.arbiter, self.kind) {
@@ -479,7 +538,12 @@ impl<'a> Policy<'a> {
             state.behaviour = b;
         }
         state.last_gripper = action[GRIPPER];
-        Ok(StepOut { action, behaviour, probabilities, value })
+        Ok(StepOut {
+            action,
+            behaviour,
+            probabilities,
+            value,
+        })
     }
 }
 
@@ -497,11 +561,15 @@ fn run_head<K: Kern>(
     if with_log_std {
         K::apply::<FEATURE_DIM, false>(&h.log_std, fa, &mut log_std);
         for l in &mut log_std {
-            *l = l.max(LOG_STD_MIN).min(LOG_STD_MAX);
+            *l = l.clamp(LOG_STD_MIN, LOG_STD_MAX);
         }
     }
     let action = squash(&mean, &log_std, noise);
-    HeadOut { mean, log_std, action }
+    HeadOut {
+        mean,
+        log_std,
+        action,
+    }
 }
 
 /// LSTM cell update of `h`, `c` in place, then actor and critic on the new `h`.
@@ -520,7 +588,11 @@ fn arbitrate<K: Kern>(
     let ha = K::act(h);
     let mut g = [[0.0f32; H]; 2];
     // i, f: c ← σ(f)·c, h ← σ(i)
-    K::apply::<FEATURE_DIM, false>(&arb.ih.rows(0, 2 * H, FEATURE_DIM), fa, g.as_flattened_mut());
+    K::apply::<FEATURE_DIM, false>(
+        &arb.ih.rows(0, 2 * H, FEATURE_DIM),
+        fa,
+        g.as_flattened_mut(),
+    );
     K::apply::<H, true>(&arb.hh.rows(0, 2 * H, H), &ha, g.as_flattened_mut());
     let [gi, gf] = &g;
     for k in 0..H {
@@ -528,7 +600,11 @@ fn arbitrate<K: Kern>(
         h[k] = sigmoid(gi[k]);
     }
     // g, o: c ← c + σ(i)·tanh(g), h ← σ(o)·tanh(c)
-    K::apply::<FEATURE_DIM, false>(&arb.ih.rows(2 * H, 2 * H, FEATURE_DIM), fa, g.as_flattened_mut());
+    K::apply::<FEATURE_DIM, false>(
+        &arb.ih.rows(2 * H, 2 * H, FEATURE_DIM),
+        fa,
+        g.as_flattened_mut(),
+    );
     K::apply::<H, true>(&arb.hh.rows(2 * H, 2 * H, H), &ha, g.as_flattened_mut());
     let [gg, go] = &g;
     for k in 0..H {
@@ -569,7 +645,11 @@ fn squash(
     for (i, a) in a.iter_mut().enumerate() {
         let eps = noise.map_or(0.0, |n| n[i]);
         let m = mean[i];
-        *a = tanh(if noise.is_some() { m + libm::expf(log_std[i]) * eps } else { m });
+        *a = tanh(if noise.is_some() {
+            m + libm::expf(log_std[i]) * eps
+        } else {
+            m
+        });
     }
     a
 }
@@ -595,9 +675,18 @@ mod tests {
         assert_eq!(TENSORS[FEATURES[1]].name, "features.2.weight");
         for head in Head::ALL {
             let base = HEADS + 4 * head.index();
-            assert_eq!(TENSORS[base].name, format_args_name(head, "mean.weight").as_str());
-            assert_eq!(TENSORS[base + 1].name, format_args_name(head, "mean.bias").as_str());
-            assert_eq!(TENSORS[base + 2].name, format_args_name(head, "log_std.weight").as_str());
+            assert_eq!(
+                TENSORS[base].name,
+                format_args_name(head, "mean.weight").as_str()
+            );
+            assert_eq!(
+                TENSORS[base + 1].name,
+                format_args_name(head, "mean.bias").as_str()
+            );
+            assert_eq!(
+                TENSORS[base + 2].name,
+                format_args_name(head, "log_std.weight").as_str()
+            );
         }
         assert_eq!(TENSORS[LSTM_IH].name, "arbiter.lstm.weight_ih");
         assert_eq!(TENSORS[LSTM_HH].name, "arbiter.lstm.weight_hh");

@@ -14,12 +14,17 @@ fn format_md() -> String {
 fn section<'a>(md: &'a str, name: &str) -> &'a str {
     let begin = format!("<!-- golden:{name}:begin -->");
     let end = format!("<!-- golden:{name}:end -->");
-    let start = md.find(&begin).unwrap_or_else(|| panic!("FORMAT.md lacks {begin}")) + begin.len();
+    let start = md
+        .find(&begin)
+        .unwrap_or_else(|| panic!("FORMAT.md lacks {begin}"))
+        + begin.len();
     &md[start..start + md[start..].find(&end).unwrap()]
 }
 
 fn hex(s: &str) -> Vec<u8> {
-    s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
+    s.split_whitespace()
+        .map(|b| u8::from_str_radix(b, 16).unwrap())
+        .collect()
 }
 
 /// Rows of a markdown table: cells with backticks stripped, header and rule skipped.
@@ -28,7 +33,12 @@ fn rows(table: &str) -> Vec<Vec<String>> {
         .lines()
         .filter(|l| l.starts_with('|') && !l.starts_with("|---"))
         .skip(1)
-        .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().replace('`', "")).collect())
+        .map(|l| {
+            l.trim_matches('|')
+                .split('|')
+                .map(|c| c.trim().replace('`', ""))
+                .collect()
+        })
         .collect()
 }
 
@@ -68,10 +78,16 @@ fn format_md_header_hex_is_the_golden_header() {
     // And it says what FORMAT.md's annotation says it says.
     let h = &raw.header;
     assert_eq!((h.magic, h.version), (MAGIC, 1));
-    assert_eq!((h.kind, h.precision, h.obs_clip), (ModelKind::EndToEnd, Precision::F32, 5.0));
+    assert_eq!(
+        (h.kind, h.precision, h.obs_clip),
+        (ModelKind::EndToEnd, Precision::F32, 5.0)
+    );
     assert_eq!(h.tensors.len(), 10);
     let t = &h.tensors[2];
-    assert_eq!((t.name, t.shape.as_slice(), t.dtype, t.offset, t.len), ("features.0.weight", &[128, 28][..], DType::F32, 224, 14336));
+    assert_eq!(
+        (t.name, t.shape.as_slice(), t.dtype, t.offset, t.len),
+        ("features.0.weight", &[128, 28][..], DType::F32, 224, 14336)
+    );
     assert_eq!(raw.header_len, 0x136);
 }
 
@@ -81,7 +97,11 @@ fn format_md_rejected_inputs_give_the_listed_errors() {
     let cases = rows(section(&md, "rejects"));
     assert!(cases.len() >= 6);
     for row in cases {
-        let bytes = if row[0] == "(empty)" { vec![] } else { hex(&row[0]) };
+        let bytes = if row[0] == "(empty)" {
+            vec![]
+        } else {
+            hex(&row[0])
+        };
         let want = row[1].split(" (").next().unwrap();
         let got: BlobError = Policy::from_blob(&bytes).unwrap_err();
         assert_eq!(format!("{got:?}"), want, "{}", row[0]);

@@ -3,6 +3,8 @@
 //! or a typed `BlobError`, and each mutation family must be rejected the way it should.
 //! Most mutations re-seal the CRC, or the CRC check alone would hide the parser.
 
+#![allow(clippy::needless_range_loop)] // index loops read closer to the formulas
+
 mod common;
 
 use std::collections::BTreeMap;
@@ -13,7 +15,8 @@ use policy_core::{BlobError, Policy, PolicyState};
 const N: usize = 100_000;
 
 // Sealing uses the (faster, independent) `crc` crate; the decoder checks with its own.
-const CRC: crc::Crc<u32, crc::Table<16>> = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
+const CRC: crc::Crc<u32, crc::Table<16>> =
+    crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
 
 fn seal(mut body: Vec<u8>) -> Vec<u8> {
     let crc = CRC.checksum(&body);
@@ -123,7 +126,12 @@ fn golden(name: &str) -> Golden {
             .map(|t| (header_len + t.offset as usize, t.len as usize))
             .collect()
     };
-    Golden { blob, fields, header_len, f32_ranges }
+    Golden {
+        blob,
+        fields,
+        header_len,
+        f32_ranges,
+    }
 }
 
 fn mutate(g: &Golden, family: Family, r: &mut Rng) -> Vec<u8> {
@@ -240,7 +248,16 @@ fn hundred_thousand_mutated_blobs_give_ok_or_typed_errors() {
     let obs = [0.1f32; 28];
     for i in 0..N {
         let mut pick = r.below(weights);
-        let g = &goldens.iter().find(|g| pick < g.1 || { pick -= g.1; false }).unwrap().0;
+        let g = &goldens
+            .iter()
+            .find(|g| {
+                pick < g.1 || {
+                    pick -= g.1;
+                    false
+                }
+            })
+            .unwrap()
+            .0;
         let family = FAMILIES[i % FAMILIES.len()];
         let m = mutate(g, family, &mut r);
         let outcome = match Policy::from_blob(&m) {
@@ -256,7 +273,14 @@ fn hundred_thousand_mutated_blobs_give_ok_or_typed_errors() {
             // version field reads as a CRC mismatch.
             Family::Truncate | Family::FewBitFlips | Family::RandomBytes => {
                 assert!(
-                    matches!(outcome, "CrcMismatch" | "Truncated" | "BadMagic" | "UnsupportedVersion" | "MalformedHeader"),
+                    matches!(
+                        outcome,
+                        "CrcMismatch"
+                            | "Truncated"
+                            | "BadMagic"
+                            | "UnsupportedVersion"
+                            | "MalformedHeader"
+                    ),
                     "{family:?} gave {outcome} (iteration {i})"
                 );
             }
@@ -276,9 +300,22 @@ fn hundred_thousand_mutated_blobs_give_ok_or_typed_errors() {
     // The mutations reached every layer of the decoder.
     let outcomes: std::collections::BTreeSet<_> = seen.keys().map(|k| k.1).collect();
     for want in [
-        "Truncated", "BadMagic", "UnsupportedVersion", "CrcMismatch", "MalformedHeader", "MissingTensor",
-        "UnexpectedTensor", "ShapeMismatch", "BadOffset", "BadLength", "NonFiniteWeight", "BadScale",
+        "Truncated",
+        "BadMagic",
+        "UnsupportedVersion",
+        "CrcMismatch",
+        "MalformedHeader",
+        "MissingTensor",
+        "UnexpectedTensor",
+        "ShapeMismatch",
+        "BadOffset",
+        "BadLength",
+        "NonFiniteWeight",
+        "BadScale",
     ] {
-        assert!(outcomes.contains(want), "no mutation produced {want}: {outcomes:?}");
+        assert!(
+            outcomes.contains(want),
+            "no mutation produced {want}: {outcomes:?}"
+        );
     }
 }

@@ -42,12 +42,18 @@ fn allocations() -> u64 {
 
 #[test]
 fn from_blob_and_10000_steps_allocate_nothing() {
-    for name in ["deployed-int8.blob", "deployed-f32.blob", "end_to_end-int8.blob", "behaviours-int8.blob"] {
+    for name in [
+        "deployed-int8.blob",
+        "deployed-f32.blob",
+        "end_to_end-int8.blob",
+        "behaviours-int8.blob",
+    ] {
         let blob = common::read(name);
         // Inputs prepared before counting starts.
         let mut rng = common::Rng::new(3);
-        let obs: Vec<[f32; 28]> =
-            (0..64).map(|_| std::array::from_fn(|_| (rng.normal() * 0.5) as f32)).collect();
+        let obs: Vec<[f32; 28]> = (0..64)
+            .map(|_| std::array::from_fn(|_| (rng.normal() * 0.5) as f32))
+            .collect();
         let noise = [0.3f32, -0.2, 0.1, 0.0, 0.5];
 
         let before = allocations();
@@ -56,18 +62,33 @@ fn from_blob_and_10000_steps_allocate_nothing() {
         let mut acc = 0.0f32;
         for i in 0..10_000 {
             let o = &obs[i % obs.len()];
-            let out = if i % 2 == 0 { policy.step(&mut state, o) } else { policy.step_with_noise(&mut state, o, &noise) };
+            let out = if i.is_multiple_of(2) {
+                policy.step(&mut state, o)
+            } else {
+                policy.step_with_noise(&mut state, o, &noise)
+            };
             acc += out.unwrap().action[0];
             if i % 50 == 49 {
                 state.reset();
             }
         }
-        let head = if policy.has_head(Head::EndToEnd) { Head::EndToEnd } else { Head::Grasp };
-        acc += policy.head_action(head, &obs[0], Some(&noise)).unwrap().action[1];
+        let head = if policy.has_head(Head::EndToEnd) {
+            Head::EndToEnd
+        } else {
+            Head::Grasp
+        };
+        acc += policy
+            .head_action(head, &obs[0], Some(&noise))
+            .unwrap()
+            .action[1];
         let after = allocations();
 
         assert!(acc.is_finite());
-        assert_eq!(after - before, 0, "{name}: allocations during from_blob + 10,000 steps");
+        assert_eq!(
+            after - before,
+            0,
+            "{name}: allocations during from_blob + 10,000 steps"
+        );
     }
 }
 

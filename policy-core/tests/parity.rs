@@ -1,6 +1,8 @@
 //! policy-core's f32 path against an independent f64 model of the same weights (the
 //! golden safetensors), and the int8 path against the f32 path with a stated bound.
 
+#![allow(clippy::needless_range_loop)] // index loops read closer to the formulas
+
 mod common;
 
 use common::reference::Reference;
@@ -21,7 +23,10 @@ fn close(a: f32, b: f64) -> bool {
 fn assert_close(what: &str, a: &[f32], b: &[f64]) {
     assert_eq!(a.len(), b.len());
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        assert!(close(*x, *y), "{what}[{i}]: policy-core {x} vs reference {y}");
+        assert!(
+            close(*x, *y),
+            "{what}[{i}]: policy-core {x} vs reference {y}"
+        );
     }
 }
 
@@ -32,7 +37,10 @@ fn policy(blob: &[u8]) -> Policy<'_> {
 #[test]
 fn every_head_matches_reference_on_1000_inputs() {
     for (stem, heads) in [
-        ("deployed", &[Head::Approach, Head::Grasp, Head::Retract][..]),
+        (
+            "deployed",
+            &[Head::Approach, Head::Grasp, Head::Retract][..],
+        ),
         ("end_to_end", &[Head::EndToEnd][..]),
     ] {
         let r = Reference::load(stem);
@@ -42,7 +50,12 @@ fn every_head_matches_reference_on_1000_inputs() {
         let mut rng = common::Rng::new(5);
         let mut clipped = 0;
         for o in &obs {
-            clipped += usize::from(o.iter().zip(&r.mean).zip(&r.std).any(|((v, m), s)| ((*v as f64 - m) / s).abs() > r.clip));
+            clipped += usize::from(
+                o.iter()
+                    .zip(&r.mean)
+                    .zip(&r.std)
+                    .any(|((v, m), s)| ((*v as f64 - m) / s).abs() > r.clip),
+            );
             let f_ref = r.features(o);
             assert_close("features", &p.features(o).unwrap(), &f_ref);
             for &head in heads {
@@ -80,7 +93,9 @@ fn lstm_arbiter_matches_reference_over_50_step_sequences() {
             assert!(close(out.value.unwrap(), want.value));
             let mut sorted = want.logits.clone();
             sorted.sort_by(|a, b| b.total_cmp(a));
-            let best = (0..3).max_by(|&a, &b| want.logits[a].total_cmp(&want.logits[b])).unwrap();
+            let best = (0..3)
+                .max_by(|&a, &b| want.logits[a].total_cmp(&want.logits[b]))
+                .unwrap();
             if sorted[0] - sorted[1] > 1e-4 {
                 assert_eq!(out.behaviour, Behaviour::from_index(best));
             }
@@ -91,25 +106,37 @@ fn lstm_arbiter_matches_reference_over_50_step_sequences() {
             (h, c) = (want.h, want.c);
         }
     }
-    assert!(chosen.iter().filter(|&&n| n > 0).count() >= 2, "arbiter must switch: {chosen:?}");
+    assert!(
+        chosen.iter().filter(|&&n| n > 0).count() >= 2,
+        "arbiter must switch: {chosen:?}"
+    );
 }
 
 /// int8 vs f32 on the same inputs: per-component action error, reported and bounded.
 #[test]
 fn int8_action_error_is_within_documented_bound() {
     for (stem, heads) in [
-        ("deployed", &[Head::Approach, Head::Grasp, Head::Retract][..]),
+        (
+            "deployed",
+            &[Head::Approach, Head::Grasp, Head::Retract][..],
+        ),
         ("end_to_end", &[Head::EndToEnd][..]),
     ] {
         let r = Reference::load(stem);
-        let (b32, b8) = (common::read(&format!("{stem}-f32.blob")), common::read(&format!("{stem}-int8.blob")));
+        let (b32, b8) = (
+            common::read(&format!("{stem}-f32.blob")),
+            common::read(&format!("{stem}-int8.blob")),
+        );
         let (p32, p8) = (policy(&b32), policy(&b8));
         let obs = common::observations(&r, 1000, 11);
         for &head in heads {
             let mut max = [0.0f32; 5];
             let mut sum = [0.0f64; 5];
             for o in &obs {
-                let (a, b) = (p8.head_action(head, o, None).unwrap(), p32.head_action(head, o, None).unwrap());
+                let (a, b) = (
+                    p8.head_action(head, o, None).unwrap(),
+                    p32.head_action(head, o, None).unwrap(),
+                );
                 for k in 0..5 {
                     let d = (a.action[k] - b.action[k]).abs();
                     max[k] = max[k].max(d);
@@ -118,13 +145,23 @@ fn int8_action_error_is_within_documented_bound() {
             }
             let mean: Vec<f64> = sum.iter().map(|s| s / obs.len() as f64).collect();
             println!("int8 {stem}/{}: max {max:?} mean {mean:?}", head.name());
-            assert!(max.iter().all(|&m| m <= INT8_ACTION_BOUND), "{}: {max:?}", head.name());
-            assert!(max.iter().any(|&m| m > 0.0), "int8 must differ from f32 at all");
+            assert!(
+                max.iter().all(|&m| m <= INT8_ACTION_BOUND),
+                "{}: {max:?}",
+                head.name()
+            );
+            assert!(
+                max.iter().any(|&m| m > 0.0),
+                "int8 must differ from f32 at all"
+            );
         }
     }
     // Arbiter: probabilities stay close and the chosen behaviour almost always agrees.
     let r = Reference::load("deployed");
-    let (b32, b8) = (common::read("deployed-f32.blob"), common::read("deployed-int8.blob"));
+    let (b32, b8) = (
+        common::read("deployed-f32.blob"),
+        common::read("deployed-int8.blob"),
+    );
     let (p32, p8) = (policy(&b32), policy(&b8));
     let (mut agree, mut steps, mut max_p) = (0, 0, 0.0f32);
     for episode in common::observations(&r, 1000, 23).chunks(50) {

@@ -8,7 +8,10 @@ fn sources() -> Vec<(String, String)> {
     for e in std::fs::read_dir(dir).unwrap() {
         let p = e.unwrap().path();
         if p.extension().is_some_and(|x| x == "rs") {
-            out.push((p.display().to_string(), std::fs::read_to_string(&p).unwrap()));
+            out.push((
+                p.display().to_string(),
+                std::fs::read_to_string(&p).unwrap(),
+            ));
         }
     }
     assert!(out.len() >= 5);
@@ -35,7 +38,19 @@ fn no_f64_on_the_inference_path() {
 
 #[test]
 fn library_code_has_no_panicking_shortcuts_std_or_alloc() {
-    let banned = [".unwrap()", ".expect(", "panic!(", "unreachable!(", "todo!(", "unimplemented!(", "std::", "alloc::", "unsafe {", "unsafe fn", "unsafe impl"];
+    let banned = [
+        ".unwrap()",
+        ".expect(",
+        "panic!(",
+        "unreachable!(",
+        "todo!(",
+        "unimplemented!(",
+        "std::",
+        "alloc::",
+        "unsafe {",
+        "unsafe fn",
+        "unsafe impl",
+    ];
     for (path, src) in sources() {
         for (n, line) in code(&src) {
             for b in banned {
@@ -47,7 +62,8 @@ fn library_code_has_no_panicking_shortcuts_std_or_alloc() {
 
 #[test]
 fn crate_root_declares_no_std_and_forbids_unsafe() {
-    let lib = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/lib.rs")).unwrap();
+    let lib =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/lib.rs")).unwrap();
     assert!(lib.lines().any(|l| l == "#![no_std]"));
     assert!(lib.lines().any(|l| l == "#![forbid(unsafe_code)]"));
     assert!(!lib.contains("extern crate alloc"));
@@ -55,8 +71,19 @@ fn crate_root_declares_no_std_and_forbids_unsafe() {
 
 #[test]
 fn dependencies_are_the_four_allowed() {
-    let toml = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml")).unwrap();
-    let deps = toml.split("[dependencies]").nth(1).unwrap().split("\n[").next().unwrap();
-    let names: Vec<&str> = deps.lines().filter_map(|l| l.split([' ', '=', '.']).next()).filter(|n| !n.is_empty()).collect();
+    let toml =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml")).unwrap();
+    let deps = toml
+        .split("[dependencies]")
+        .nth(1)
+        .unwrap()
+        .split("\n[")
+        .next()
+        .unwrap();
+    let names: Vec<&str> = deps
+        .lines()
+        .filter_map(|l| l.split([' ', '=', '.']).next())
+        .filter(|n| !n.is_empty())
+        .collect();
     assert_eq!(names, ["libm", "serde", "postcard", "heapless"]);
 }

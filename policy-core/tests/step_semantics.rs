@@ -1,6 +1,8 @@
 //! What `step` promises: refusal of bad input without touching the state, the safe action,
 //! which head acts for each model kind, and the noise formula.
 
+#![allow(clippy::needless_range_loop)] // index loops read closer to the formulas
+
 mod common;
 
 use policy_core::{
@@ -13,7 +15,12 @@ fn obs(seed: u64) -> [f32; 28] {
 }
 
 fn bits(s: &PolicyState) -> Vec<u32> {
-    s.h.iter().chain(&s.c).chain([&s.last_gripper]).map(|v| v.to_bits()).chain([s.behaviour as u32]).collect()
+    s.h.iter()
+        .chain(&s.c)
+        .chain([&s.last_gripper])
+        .map(|v| v.to_bits())
+        .chain([s.behaviour as u32])
+        .collect()
 }
 
 #[test]
@@ -35,7 +42,10 @@ fn non_finite_input_is_refused_and_state_left_untouched() {
         }
         let mut noise = [0.0f32; 5];
         noise[3] = f32::NAN;
-        assert_eq!(p.step_with_noise(&mut s, &obs(1), &noise), Err(StepError::NonFiniteNoise { index: 3 }));
+        assert_eq!(
+            p.step_with_noise(&mut s, &obs(1), &noise),
+            Err(StepError::NonFiniteNoise { index: 3 })
+        );
         assert_eq!(bits(&s), before);
         // The fallback holds position with the gripper command of the last good step.
         assert_ne!(last, 0.0);
@@ -64,8 +74,8 @@ fn deployed_step_runs_the_argmax_behaviour_head() {
         assert_eq!(p.kind(), ModelKind::Deployed);
         let mut s = PolicyState::new();
         let mut seen = [false; 3];
-        for k in 0..300 {
-            if k % 50 == 0 {
+        for k in 0..300u64 {
+            if k.is_multiple_of(50) {
                 s.reset();
             }
             let o = obs(k);
@@ -79,7 +89,10 @@ fn deployed_step_runs_the_argmax_behaviour_head() {
             assert_eq!(out.probabilities[b.index()], best);
             assert!(out.value.is_some_and(f32::is_finite));
             // The step path and the direct head call are the same computation.
-            assert_eq!(out.action, p.head_action(b.head(), &o, None).unwrap().action);
+            assert_eq!(
+                out.action,
+                p.head_action(b.head(), &o, None).unwrap().action
+            );
         }
         assert!(seen.iter().filter(|&&x| x).count() >= 2, "{name}: {seen:?}");
     }
@@ -89,9 +102,15 @@ fn deployed_step_runs_the_argmax_behaviour_head() {
 fn behaviours_model_runs_the_behaviour_held_in_the_state() {
     let blob = common::read("behaviours-int8.blob");
     let p = Policy::from_blob(&blob).unwrap();
-    assert_eq!((p.kind(), p.precision()), (ModelKind::Behaviours, Precision::Int8));
+    assert_eq!(
+        (p.kind(), p.precision()),
+        (ModelKind::Behaviours, Precision::Int8)
+    );
     for b in Behaviour::ALL {
-        let mut s = PolicyState { behaviour: b, ..PolicyState::new() };
+        let mut s = PolicyState {
+            behaviour: b,
+            ..PolicyState::new()
+        };
         let o = obs(b as u64);
         let out = p.step(&mut s, &o).unwrap();
         assert_eq!(out.behaviour, Some(b));
@@ -99,10 +118,22 @@ fn behaviours_model_runs_the_behaviour_held_in_the_state() {
         one_hot[b.index()] = 1.0;
         assert_eq!(out.probabilities, one_hot);
         assert_eq!(out.value, None);
-        assert_eq!(out.action, p.head_action(b.head(), &o, None).unwrap().action);
-        assert_eq!((s.h, s.c), ([0.0; 32], [0.0; 32]), "no arbiter, no LSTM state");
+        assert_eq!(
+            out.action,
+            p.head_action(b.head(), &o, None).unwrap().action
+        );
+        assert_eq!(
+            (s.h, s.c),
+            ([0.0; 32], [0.0; 32]),
+            "no arbiter, no LSTM state"
+        );
     }
-    assert_eq!(p.head_action(Head::EndToEnd, &obs(0), None), Err(StepError::HeadMissing { head: Head::EndToEnd }));
+    assert_eq!(
+        p.head_action(Head::EndToEnd, &obs(0), None),
+        Err(StepError::HeadMissing {
+            head: Head::EndToEnd
+        })
+    );
 }
 
 #[test]
@@ -113,9 +144,18 @@ fn end_to_end_model_has_one_head_and_no_arbiter() {
     let mut s = PolicyState::new();
     let o = obs(4);
     let out = p.step(&mut s, &o).unwrap();
-    assert_eq!((out.behaviour, out.value, out.probabilities), (None, None, [0.0; 3]));
-    assert_eq!(out.action, p.head_action(Head::EndToEnd, &o, None).unwrap().action);
-    assert_eq!(p.head_action(Head::Grasp, &o, None), Err(StepError::HeadMissing { head: Head::Grasp }));
+    assert_eq!(
+        (out.behaviour, out.value, out.probabilities),
+        (None, None, [0.0; 3])
+    );
+    assert_eq!(
+        out.action,
+        p.head_action(Head::EndToEnd, &o, None).unwrap().action
+    );
+    assert_eq!(
+        p.head_action(Head::Grasp, &o, None),
+        Err(StepError::HeadMissing { head: Head::Grasp })
+    );
 }
 
 #[test]
@@ -132,13 +172,23 @@ fn noise_enters_as_tanh_of_mean_plus_std_times_epsilon() {
     }
     // Zero noise is the deterministic action; step_with_noise uses the same formula.
     let z = p.head_action(Head::Retract, &o, Some(&[0.0; 5])).unwrap();
-    assert_eq!(z.action, p.head_action(Head::Retract, &o, None).unwrap().action);
+    assert_eq!(
+        z.action,
+        p.head_action(Head::Retract, &o, None).unwrap().action
+    );
     let (mut s1, mut s2) = (PolicyState::new(), PolicyState::new());
     let a = p.step_with_noise(&mut s1, &o, &eps).unwrap();
     let b = a.behaviour.unwrap();
-    assert_eq!(a.action, p.head_action(b.head(), &o, Some(&eps)).unwrap().action);
+    assert_eq!(
+        a.action,
+        p.head_action(b.head(), &o, Some(&eps)).unwrap().action
+    );
     assert_ne!(a.action, p.step(&mut s2, &o).unwrap().action);
-    assert_eq!(bits(&s1)[..64], bits(&s2)[..64], "noise does not touch the LSTM");
+    assert_eq!(
+        bits(&s1)[..64],
+        bits(&s2)[..64],
+        "noise does not touch the LSTM"
+    );
 }
 
 #[test]
@@ -147,7 +197,9 @@ fn steps_are_deterministic_from_a_fresh_state() {
     let p = Policy::from_blob(&blob).unwrap();
     let run = || {
         let mut s = PolicyState::new();
-        (0..60).map(|k| p.step(&mut s, &obs(k)).unwrap()).collect::<Vec<_>>()
+        (0..60)
+            .map(|k| p.step(&mut s, &obs(k)).unwrap())
+            .collect::<Vec<_>>()
     };
     assert_eq!(run(), run());
 }

@@ -65,7 +65,12 @@ impl Task {
     /// Maps the policy's five-component action (dx, dy, dz, dyaw, gripper) to this task's.
     pub fn from_policy_action(self, action: &[f64; layout::POLICY_ACTION_LEN]) -> Vec<f64> {
         match self {
-            Task::GymV4 => vec![action[0], action[1], action[2], action[layout::ACTION_GRIPPER]],
+            Task::GymV4 => vec![
+                action[0],
+                action[1],
+                action[2],
+                action[layout::ACTION_GRIPPER],
+            ],
             Task::Rotated => action.to_vec(),
         }
     }
@@ -251,7 +256,11 @@ impl FetchEnv {
         if self.rng.random::<f64>() < 0.5 {
             goal[2] += self.rng.random_range(0.0..MAX_GOAL_LIFT);
         }
-        InitialConditions { object_xy, object_yaw, goal }
+        InitialConditions {
+            object_xy,
+            object_yaw,
+            goal,
+        }
     }
 
     fn restore_initial_state(&mut self) {
@@ -289,7 +298,11 @@ impl FetchEnv {
         }
         let expected = self.task.action_len();
         if action.len() != expected {
-            return Err(SimError::ActionLength { task: self.task.name(), expected, got: action.len() });
+            return Err(SimError::ActionLength {
+                task: self.task.name(),
+                expected,
+                got: action.len(),
+            });
         }
         if let Some((index, &value)) = action.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(SimError::NonFiniteAction { index, value });
@@ -316,7 +329,13 @@ impl FetchEnv {
             self.faults += 1;
         }
         self.over = truncated;
-        Ok(Step { observation, reward, is_success: d < DISTANCE_THRESHOLD, truncated, fault })
+        Ok(Step {
+            observation,
+            reward,
+            is_success: d < DISTANCE_THRESHOLD,
+            truncated,
+            fault,
+        })
     }
 
     /// gymnasium's `_set_action`: finger targets relative to the current finger positions,
@@ -328,15 +347,18 @@ impl FetchEnv {
             let target = self.data.qpos()[qadr] + gripper;
             self.data.ctrl_mut()[i] = target;
         }
-        self.yaw_command = (self.yaw_command + yaw_rate * MAX_YAW_STEP).clamp(-YAW_LIMIT, YAW_LIMIT);
+        self.yaw_command =
+            (self.yaw_command + yaw_rate * MAX_YAW_STEP).clamp(-YAW_LIMIT, YAW_LIMIT);
         let quat_delta = match self.task {
             Task::GymV4 => GRIPPER_QUAT,
             Task::Rotated => quat_mul(&yaw_quat(self.yaw_command), &GRIPPER_QUAT),
         };
         let body_pos = self.data.xpos()[ids.gripper_body];
         let body_quat = self.data.xquat()[ids.gripper_body];
-        self.data.mocap_pos_mut()[ids.mocap] = std::array::from_fn(|k| body_pos[k] + pos[k] * MAX_POS_STEP);
-        self.data.mocap_quat_mut()[ids.mocap] = std::array::from_fn(|k| body_quat[k] + quat_delta[k]);
+        self.data.mocap_pos_mut()[ids.mocap] =
+            std::array::from_fn(|k| body_pos[k] + pos[k] * MAX_POS_STEP);
+        self.data.mocap_quat_mut()[ids.mocap] =
+            std::array::from_fn(|k| body_quat[k] + quat_delta[k]);
     }
 
     fn check_fault(&self) -> Option<SimFault> {
@@ -351,8 +373,17 @@ impl FetchEnv {
         if !warnings.is_empty() {
             return Some(SimFault::Warning(warnings.join(", ")));
         }
-        let finite = self.data.qpos().iter().chain(self.data.qvel()).all(|v| v.is_finite());
-        if finite { None } else { Some(SimFault::NonFiniteState) }
+        let finite = self
+            .data
+            .qpos()
+            .iter()
+            .chain(self.data.qvel())
+            .all(|v| v.is_finite());
+        if finite {
+            None
+        } else {
+            Some(SimFault::NonFiniteState)
+        }
     }
 
     /// Forces a non-finite velocity, as a diverging simulation would; used to exercise the
@@ -387,7 +418,10 @@ impl FetchEnv {
         let object_velr = mat_vec(&obj_jacr, qvel).map(|v| v * dt);
         let mut object_rot = mat2euler(&self.data.site_xmat()[ids.object_site]);
         if self.task == Task::Rotated {
-            object_rot[2] = fold_yaw(object_rot[2] - self.gripper_yaw(), self.scene.object.yaw_period());
+            object_rot[2] = fold_yaw(
+                object_rot[2] - self.gripper_yaw(),
+                self.scene.object.yaw_period(),
+            );
         }
         let qpos = self.data.qpos();
         let [(r_q, r_v), (l_q, l_v)] = ids.fingers;
@@ -403,7 +437,11 @@ impl FetchEnv {
         o[layout::OBJECT_VELR].copy_from_slice(&object_velr);
         o[layout::GRIP_VELP].copy_from_slice(&grip_velp);
         o[layout::GRIPPER_VEL].copy_from_slice(&[qvel[r_v] * dt, qvel[l_v] * dt]);
-        Observation { observation: o, achieved_goal: object_pos, desired_goal: self.goal }
+        Observation {
+            observation: o,
+            achieved_goal: object_pos,
+            desired_goal: self.goal,
+        }
     }
 
     /// Runs `n` raw `mj_step` calls (for benchmarking the Rust layer's overhead).
@@ -424,17 +462,28 @@ impl FetchEnv {
     /// # Panics
     /// When `spec` has a bit that is not an `mjtState` flag.
     pub fn copy_mj_state_from(&mut self, source: &FetchEnv, spec: u32) -> Result<(), SimError> {
-        self.data.copy_state_from_data(&source.data, spec).map_err(|e| SimError::Model(e.to_string()))
+        self.data
+            .copy_state_from_data(&source.data, spec)
+            .map_err(|e| SimError::Model(e.to_string()))
     }
 }
 
 fn validate_conditions(c: &InitialConditions, task: Task) -> Result<(), SimError> {
-    let finite = c.object_xy.iter().chain(&c.goal).chain([&c.object_yaw]).all(|v| v.is_finite());
+    let finite = c
+        .object_xy
+        .iter()
+        .chain(&c.goal)
+        .chain([&c.object_yaw])
+        .all(|v| v.is_finite());
     if !finite {
-        return Err(SimError::Scenario("non-finite number in object_xy, object_yaw or goal".into()));
+        return Err(SimError::Scenario(
+            "non-finite number in object_xy, object_yaw or goal".into(),
+        ));
     }
     if task == Task::GymV4 && c.object_yaw != 0.0 {
-        return Err(SimError::Scenario("object_yaw is only valid for task `rotated`".into()));
+        return Err(SimError::Scenario(
+            "object_yaw is only valid for task `rotated`".into(),
+        ));
     }
     // The object rests on the table when its centre is over the table top.
     let [x, y] = c.object_xy;
@@ -448,13 +497,23 @@ fn validate_conditions(c: &InitialConditions, task: Task) -> Result<(), SimError
 }
 
 fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// (3 × nv, row-major) Jacobian times qvel.
 fn mat_vec(jac: &[f64], qvel: &[f64]) -> [f64; 3] {
     let nv = qvel.len();
-    std::array::from_fn(|r| jac[r * nv..(r + 1) * nv].iter().zip(qvel).map(|(j, v)| j * v).sum())
+    std::array::from_fn(|r| {
+        jac[r * nv..(r + 1) * nv]
+            .iter()
+            .zip(qvel)
+            .map(|(j, v)| j * v)
+            .sum()
+    })
 }
 
 /// gymnasium-robotics' `rotations.mat2euler` for one row-major 3 × 3 matrix.
@@ -510,13 +569,26 @@ mod tests {
         let y: f64 = 0.7;
         let m = [y.cos(), -y.sin(), 0.0, y.sin(), y.cos(), 0.0, 0.0, 0.0, 1.0];
         let e = mat2euler(&m);
-        assert!((e[2] - y).abs() < 1e-12 && e[0].abs() < 1e-12 && e[1].abs() < 1e-12, "{e:?}");
+        assert!(
+            (e[2] - y).abs() < 1e-12 && e[0].abs() < 1e-12 && e[1].abs() < 1e-12,
+            "{e:?}"
+        );
     }
 
     #[test]
     fn wrap_angle_maps_into_half_open_interval() {
-        for (a, w) in [(0.0, 0.0), (PI, PI), (-PI, PI), (3.0 * PI, PI), (2.5 * PI, 0.5 * PI)] {
-            assert!((wrap_angle(a) - w).abs() < 1e-12, "{a} -> {}", wrap_angle(a));
+        for (a, w) in [
+            (0.0, 0.0),
+            (PI, PI),
+            (-PI, PI),
+            (3.0 * PI, PI),
+            (2.5 * PI, 0.5 * PI),
+        ] {
+            assert!(
+                (wrap_angle(a) - w).abs() < 1e-12,
+                "{a} -> {}",
+                wrap_angle(a)
+            );
         }
     }
 

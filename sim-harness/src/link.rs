@@ -537,7 +537,10 @@ impl Write for Patient {
         let t0 = Instant::now();
         loop {
             match self.0.write(buf) {
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && t0.elapsed() < Duration::from_secs(1) => {
+                Err(e)
+                    if e.kind() == std::io::ErrorKind::WouldBlock
+                        && t0.elapsed() < Duration::from_secs(1) =>
+                {
                     std::thread::sleep(Duration::from_micros(100));
                 }
                 r => return r,

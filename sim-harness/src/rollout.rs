@@ -91,13 +91,15 @@ where
                 s.spawn(move || {
                     let mut env = FetchEnv::new(scene, task, RewardKind::Sparse)?;
                     let mut controller = make_controller();
-                    part.iter().map(|&seed| run_episode(&mut env, &mut controller, seed)).collect()
+                    part.iter()
+                        .map(|&seed| run_episode(&mut env, &mut controller, seed))
+                        .collect()
                 })
             })
             .collect();
         handles
             .into_iter()
-            .map(|h| h.join().unwrap_or_else(|_| Err(SimError::WorkerPanicked)))
+            .map(|h| h.join().unwrap_or(Err(SimError::WorkerPanicked)))
             .collect()
     });
     let mut all = Vec::with_capacity(seeds.len());

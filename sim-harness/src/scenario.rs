@@ -41,13 +41,18 @@ impl Scenario {
         let raw: RawScenario = serde_json::from_str(json)
             .map_err(|e| SimError::Scenario(format!("malformed scenario JSON: {e}")))?;
         let object_xy: [f64; 2] = raw.object_xy.as_slice().try_into().map_err(|_| {
-            SimError::Scenario(format!("object_xy has {} numbers, expected 2", raw.object_xy.len()))
+            SimError::Scenario(format!(
+                "object_xy has {} numbers, expected 2",
+                raw.object_xy.len()
+            ))
         })?;
         let goal: [f64; 3] = raw.goal.as_slice().try_into().map_err(|_| {
             SimError::Scenario(format!("goal has {} numbers, expected 3", raw.goal.len()))
         })?;
         if task == Task::GymV4 && raw.object_yaw.is_some() {
-            return Err(SimError::Scenario("object_yaw is only valid for task `rotated`".into()));
+            return Err(SimError::Scenario(
+                "object_yaw is only valid for task `rotated`".into(),
+            ));
         }
         if raw.actions.len() > MAX_EPISODE_STEPS {
             return Err(SimError::Scenario(format!(
@@ -65,24 +70,38 @@ impl Scenario {
                 )));
             }
             if let Some(v) = action.iter().find(|v| !v.is_finite()) {
-                return Err(SimError::Scenario(format!("action {i} has a non-finite number {v}")));
+                return Err(SimError::Scenario(format!(
+                    "action {i} has a non-finite number {v}"
+                )));
             }
         }
         let object_yaw = raw.object_yaw.unwrap_or(0.0);
-        let finite = object_xy.iter().chain(&goal).chain([&object_yaw]).all(|v| v.is_finite());
+        let finite = object_xy
+            .iter()
+            .chain(&goal)
+            .chain([&object_yaw])
+            .all(|v| v.is_finite());
         if !finite {
-            return Err(SimError::Scenario("non-finite number in object_xy, object_yaw or goal".into()));
+            return Err(SimError::Scenario(
+                "non-finite number in object_xy, object_yaw or goal".into(),
+            ));
         }
         Ok(Scenario {
-            conditions: InitialConditions { object_xy, object_yaw, goal },
+            conditions: InitialConditions {
+                object_xy,
+                object_yaw,
+                goal,
+            },
             actions: raw.actions,
         })
     }
 
     /// Reads and parses a scenario file.
     pub fn load(path: &Path, task: Task) -> Result<Scenario, SimError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Scenario::parse(&text, task)
     }
 }
@@ -152,9 +171,18 @@ pub fn write_jsonl(path: &Path, lines: &[ReplayLine]) -> Result<(), SimError> {
 /// Writes `bytes` to a temporary sibling of `path`, syncs it, and renames it into place, so
 /// a reader never sees a partial file and a failure leaves nothing behind.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
-    let io = |source| SimError::Io { path: path.to_path_buf(), source };
-    let name = path.file_name().ok_or_else(|| io(std::io::Error::other("not a file path")))?;
-    let tmp = path.with_file_name(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+    let io = |source| SimError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let name = path
+        .file_name()
+        .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;

@@ -108,7 +108,9 @@ pub struct Scene {
 
 impl std::fmt::Debug for Scene {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Scene").field("object", &self.object).finish()
+        f.debug_struct("Scene")
+            .field("object", &self.object)
+            .finish()
     }
 }
 
@@ -119,7 +121,9 @@ pub fn assets_dir() -> Result<PathBuf, SimError> {
     let dir = std::env::var_os("SUBSUME_ASSETS_DIR")
         .map(PathBuf::from)
         .or_else(|| option_env!("SUBSUME_ASSETS_DIR").map(PathBuf::from))
-        .ok_or(SimError::AssetsMissing(PathBuf::from("<unset SUBSUME_ASSETS_DIR>")))?;
+        .ok_or(SimError::AssetsMissing(PathBuf::from(
+            "<unset SUBSUME_ASSETS_DIR>",
+        )))?;
     if dir.join("fetch").join("pick_and_place.xml").is_file() {
         Ok(dir)
     } else {
@@ -147,7 +151,8 @@ impl Scene {
         reset_mocap_welds(&mut model);
         let ids = Ids::find(&model)?;
         let model = Arc::new(model);
-        let mut data = MjData::try_new(model.clone()).map_err(|e| SimError::Model(e.to_string()))?;
+        let mut data =
+            MjData::try_new(model.clone()).map_err(|e| SimError::Model(e.to_string()))?;
         for (name, values) in INITIAL_QPOS {
             let adr = joint_qpos_adr(&model, name)?;
             data.qpos_mut()[adr..adr + values.len()].copy_from_slice(values);
@@ -155,7 +160,8 @@ impl Scene {
         data.forward();
         data.forward();
         let grip = data.site_xpos()[ids.grip_site];
-        data.mocap_pos_mut()[ids.mocap] = std::array::from_fn(|k| SETUP_GRIPPER_OFFSET[k] + grip[k]);
+        data.mocap_pos_mut()[ids.mocap] =
+            std::array::from_fn(|k| SETUP_GRIPPER_OFFSET[k] + grip[k]);
         data.mocap_quat_mut()[ids.mocap] = GRIPPER_QUAT;
         for _ in 0..10 * N_SUBSTEPS {
             data.step();
@@ -167,7 +173,12 @@ impl Scene {
             gripper_xpos: data.site_xpos()[ids.grip_site],
             height_offset: data.site_xpos()[ids.object_site][2],
         };
-        Ok(Scene { model, ids, initial, object })
+        Ok(Scene {
+            model,
+            ids,
+            initial,
+            object,
+        })
     }
 
     pub fn object(&self) -> Object {
@@ -268,7 +279,10 @@ impl Ids {
             .map_err(|_| SimError::Model("robot0:mocap is not a mocap body".into()))?;
         let finger = |name: &str| -> Result<(usize, usize), SimError> {
             let j = id(MjtObjBase::mjOBJ_JOINT, name)?;
-            Ok((model.jnt_qposadr()[j] as usize, model.jnt_dofadr()[j] as usize))
+            Ok((
+                model.jnt_qposadr()[j] as usize,
+                model.jnt_dofadr()[j] as usize,
+            ))
         };
         let actuator_qpos = model
             .actuator_trnid()

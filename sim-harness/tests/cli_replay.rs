@@ -175,10 +175,9 @@ fn replay_of_a_rotated_bar_scenario_with_dense_reward_equals_the_library() {
         );
     }
     assert_eq!(library[0].observation[3..5], [1.28, 0.69]);
-    assert!(
-        (library[0].observation[13] - 2.1).abs() < 1e-4,
-        "relative block yaw at reset"
-    );
+    // Relative block yaw at reset, reduced by the bar's half-turn symmetry.
+    let yaw = library[0].observation[13];
+    assert!((yaw - (2.1 - std::f64::consts::PI)).abs() < 1e-4, "{yaw}");
 }
 
 struct BadCase {

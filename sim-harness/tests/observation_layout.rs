@@ -2,7 +2,7 @@
 
 mod common;
 
-use sim_harness::env::{DISTANCE_THRESHOLD, wrap_angle};
+use sim_harness::env::{DISTANCE_THRESHOLD, fold_yaw};
 use sim_harness::layout::{self, OBS_LEN, POLICY_INPUT_LEN};
 use sim_harness::{InitialConditions, Object, Task};
 
@@ -158,42 +158,64 @@ fn step_observation_keeps_its_identities() {
 
 #[test]
 fn rotated_reports_block_yaw_relative_to_the_gripper() {
-    let mut env = common::env(Task::Rotated, Object::Cube);
-    let g = common::scene(Object::Cube).initial().gripper_xpos;
-    for theta in [0.6, -2.5, 3.0, 0.0, -1.2] {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    // (object, block yaw θ, index 13 by hand): θ reduced by the block's symmetry (cube: a
+    // quarter turn, into (−π/4, π/4]; bar: a half turn, into (−π/2, π/2]), the gripper being
+    // at yaw 0 after a reset.
+    let cases = [
+        (Object::Cube, 0.6, 0.6),
+        (Object::Cube, 0.0, 0.0),
+        (Object::Cube, -2.5, -2.5 + PI),
+        (Object::Cube, 3.0, 3.0 - PI),
+        (Object::Cube, -1.2, -1.2 + FRAC_PI_2),
+        (Object::Cube, 1.0, 1.0 - FRAC_PI_2),
+        (Object::Bar, 1.2, 1.2),
+        (Object::Bar, 2.1, 2.1 - PI),
+        (Object::Bar, -2.0, -2.0 + PI),
+        (Object::Bar, -0.3, -0.3),
+    ];
+    for (object, theta, by_hand) in cases {
+        let mut env = common::env(Task::Rotated, object);
+        let g = common::scene(object).initial().gripper_xpos;
         let c = InitialConditions {
             object_xy: [g[0] + 0.12, g[1] - 0.08],
             object_yaw: theta,
             goal: g,
         };
-        let r = env.reset_to(&c).unwrap();
-        let o = r.observation;
+        let o = env.reset_to(&c).unwrap().observation;
+        let gripper = env.gripper_yaw();
+        assert!(gripper.abs() < 1e-4, "gripper starts at yaw 0: {gripper}");
+        let period = object.yaw_period();
+        // Exact up to the rounding of θ through the block's quaternion and rotation matrix.
+        let expected = fold_yaw(theta - gripper, period);
         assert!(
-            env.gripper_yaw().abs() < 1e-4,
-            "gripper starts at yaw 0: {}",
-            env.gripper_yaw()
-        );
-        assert_eq!(
-            o[layout::OBJECT_YAW],
-            wrap_angle(theta - env.gripper_yaw()),
-            "theta {theta}"
-        );
-        assert!(
-            (o[layout::OBJECT_YAW] - theta).abs() < 1e-4,
-            "theta {theta}: {}",
+            (o[layout::OBJECT_YAW] - expected).abs() < 1e-12,
+            "{object:?} θ {theta}: {} vs {expected}",
             o[13]
         );
+        assert!(
+            (o[layout::OBJECT_YAW] - by_hand).abs() < 1e-4,
+            "{object:?} θ {theta}: index 13 is {}, by hand {by_hand}",
+            o[13]
+        );
+        assert!(o[13] > -period / 2.0 && o[13] <= period / 2.0);
         assert!(
             o[11].abs() < 1e-9 && o[12].abs() < 1e-9,
             "block upright: {:?}",
             &o[11..13]
         );
-        // No yaw action: the gripper keeps its yaw and the untouched block keeps its own.
+        // No yaw action: the gripper keeps its yaw and the untouched block keeps its own
+        // (it settles on the table by a few nanoradians).
         for _ in 0..3 {
             let s = env.step(&[0.0, 0.0, 0.0, 0.0, 0.0]).unwrap();
             let o = s.observation.observation;
-            assert_eq!(o[13], wrap_angle(theta - env.gripper_yaw()));
-            assert!((o[13] - theta).abs() < 1e-3, "theta {theta}: {}", o[13]);
+            let expected = fold_yaw(theta - env.gripper_yaw(), period);
+            assert!(
+                (o[13] - expected).abs() < 1e-9,
+                "θ {theta}: {} vs {expected}",
+                o[13]
+            );
+            assert!((o[13] - by_hand).abs() < 1e-3, "θ {theta}: {}", o[13]);
         }
     }
 }

@@ -11,7 +11,7 @@
 
 mod common;
 
-use sim_harness::env::{MAX_YAW_STEP, YAW_LIMIT};
+use sim_harness::env::{MAX_YAW_STEP, YAW_LIMIT, fold_yaw};
 use sim_harness::{FetchEnv, InitialConditions, Object, Task};
 
 const SETTLE_STEPS: usize = 15;
@@ -77,7 +77,8 @@ fn a_constant_yaw_rate_turns_the_gripper_by_n_steps() {
         );
         // The observation's relative block yaw follows the gripper.
         let o = env.observe().observation;
-        assert!((o[13] - sim_harness::env::wrap_angle(0.4 - env.gripper_yaw())).abs() < 1e-3);
+        let relative = fold_yaw(0.4 - env.gripper_yaw(), Object::Cube.yaw_period());
+        assert!((o[13] - relative).abs() < 1e-3, "{} vs {relative}", o[13]);
     }
 }
 

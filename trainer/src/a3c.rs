@@ -61,24 +61,27 @@ pub struct A3cConfig {
     pub success_reward: f64,
     /// Dense condition: penalty for choosing a behaviour whose precondition does not hold.
     pub wrong_choice_penalty: f64,
+    /// Decisions per optimiser step (n-step updates, truncated backpropagation in time).
+    pub segment: usize,
 }
 
 impl Default for A3cConfig {
     fn default() -> Self {
         A3cConfig {
-            gamma: 0.98,
+            gamma: 0.5,
             gae_lambda: 0.95,
-            learning_rate: 1e-2,
+            learning_rate: 3e-3,
             entropy_coef: 0.01,
-            value_coef: 0.5,
+            value_coef: 0.25,
             grad_clip: 1.0,
             budget: 1500,
-            window: 50,
+            window: 100,
             threshold: 0.98,
             reward: Reward::Dense,
             schedule: Schedule::EveryStep,
             success_reward: 2.0,
             wrong_choice_penalty: 0.5,
+            segment: 10,
         }
     }
 }
@@ -166,7 +169,11 @@ pub fn train(
     eval_every: usize,
     eval: Option<EvalHook>,
 ) -> Result<ChoreoResult, String> {
-    let params = ParamsAdamW { lr: config.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() };
+    let params = ParamsAdamW {
+        lr: config.learning_rate,
+        weight_decay: 0.0,
+        ..ParamsAdamW::default()
+    };
     let shared = Shared {
         model,
         optimiser: Mutex::new(AdamW::new(model.part_vars(Part::Arbiter), params).map_err(err)?),
@@ -183,10 +190,27 @@ pub fn train(
         let handles: Vec<_> = (0..threads)
             .map(|worker| {
                 let shared = &shared;
-                s.spawn(move || worker_loop(shared, scene, task, expert, config, seed, first_episode, worker))
+                s.spawn(move || {
+                    worker_loop(
+                        shared,
+                        scene,
+                        task,
+                        expert,
+                        config,
+                        seed,
+                        first_episode,
+                        worker,
+                    )
+                })
             })
             .collect();
-        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err("A3C worker panicked".into()))).collect()
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err("A3C worker panicked".into()))
+            })
+            .collect()
     });
     let mut updates_per_worker = Vec::new();
     let mut env_time_s = 0.0;
@@ -195,12 +219,24 @@ pub fn train(
         updates_per_worker.push(updates);
         env_time_s += env_time;
     }
-    let mut log = shared.log.into_inner().map_err(|_| "log lock poisoned".to_string())?;
+    let mut log = shared
+        .log
+        .into_inner()
+        .map_err(|_| "log lock poisoned".to_string())?;
     log.sort_by_key(|l| l.episode);
     let episodes = log.len();
-    let mut evaluations = shared.evaluations.into_inner().map_err(|_| "lock poisoned".to_string())?;
+    let mut evaluations = shared
+        .evaluations
+        .into_inner()
+        .map_err(|_| "lock poisoned".to_string())?;
     evaluations.sort_by_key(|e| e.0);
-    Ok(ChoreoResult { episodes, env_time_s, log, updates_per_worker, evaluations })
+    Ok(ChoreoResult {
+        episodes,
+        env_time_s,
+        log,
+        updates_per_worker,
+        evaluations,
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -227,11 +263,22 @@ fn worker_loop(
             break;
         }
         let episode_seed = crate::bc::BcTrainer::train_seed(seed, first_episode + index);
-        let (trajectory, t_env) = rollout(shared.model, &mut env, task, expert, config, episode_seed, &mut rng)?;
+        let (trajectory, t_env) = rollout(
+            shared.model,
+            &mut env,
+            task,
+            expert,
+            config,
+            episode_seed,
+            &mut rng,
+        )?;
         env_time += t_env;
         let loss = update(shared, config, &trajectory)?;
         updates += 1;
-        let mut recent = shared.recent.lock().map_err(|_| "lock poisoned".to_string())?;
+        let mut recent = shared
+            .recent
+            .lock()
+            .map_err(|_| "lock poisoned".to_string())?;
         recent.push(trajectory.success);
         let window = &recent[recent.len().saturating_sub(config.window)..];
         let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;
@@ -240,19 +287,31 @@ fn worker_loop(
         }
         drop(recent);
         let episode_number = first_episode + index + 1;
-        if let Some(eval) = shared.eval.filter(|_| shared.eval_every > 0 && episode_number % shared.eval_every == 0) {
+        if let Some(eval) = shared
+            .eval
+            .filter(|_| shared.eval_every > 0 && episode_number.is_multiple_of(shared.eval_every))
+        {
             let success = eval(shared.model)?;
-            shared.evaluations.lock().map_err(|_| "lock poisoned".to_string())?.push((episode_number, success));
+            shared
+                .evaluations
+                .lock()
+                .map_err(|_| "lock poisoned".to_string())?
+                .push((episode_number, success));
         }
-        shared.log.lock().map_err(|_| "lock poisoned".to_string())?.push(ChoreoLog {
-            episode: first_episode + index + 1,
-            worker,
-            success: trajectory.success,
-            rolling_success: rolling,
-            loss,
-            decisions: trajectory.choices.len(),
-            admissible_share: trajectory.admissible as f64 / trajectory.choices.len().max(1) as f64,
-        });
+        shared
+            .log
+            .lock()
+            .map_err(|_| "lock poisoned".to_string())?
+            .push(ChoreoLog {
+                episode: first_episode + index + 1,
+                worker,
+                success: trajectory.success,
+                rolling_success: rolling,
+                loss,
+                decisions: trajectory.choices.len(),
+                admissible_share: trajectory.admissible as f64
+                    / trajectory.choices.len().max(1) as f64,
+            });
     }
     Ok((updates, env_time))
 }
@@ -274,7 +333,13 @@ fn rollout(
     let mut obs = env.reset_to(&initial).map_err(|e| e.to_string())?;
     env_time += timer.elapsed().as_secs_f64();
     let (mut h, mut c) = Model::zero_state().map_err(err)?;
-    let mut traj = Trajectory { admissible: 0, inputs: Vec::new(), choices: Vec::new(), rewards: Vec::new(), success: false };
+    let mut traj = Trajectory {
+        admissible: 0,
+        inputs: Vec::new(),
+        choices: Vec::new(),
+        rewards: Vec::new(),
+        success: false,
+    };
     let mut active: Option<Behaviour> = None;
     loop {
         let input = obs.policy_input();
@@ -302,7 +367,9 @@ fn rollout(
             }
             let behaviour = Behaviour::from_index(choice).ok_or("bad behaviour index")?;
             let penalty = match config.reward {
-                Reward::Dense if !expert.precondition(behaviour, &input) => -config.wrong_choice_penalty,
+                Reward::Dense if !expert.precondition(behaviour, &input) => {
+                    -config.wrong_choice_penalty
+                }
                 _ => 0.0,
             };
             traj.admissible += usize::from(expert.precondition(behaviour, &input));
@@ -315,23 +382,30 @@ fn rollout(
         }
         let behaviour = active.ok_or("no active behaviour")?;
         let (mean, _) = model.head(behaviour.head(), &f).map_err(err)?;
-        let action: Vec<f32> = mean.tanh().and_then(|t| t.flatten_all()?.to_vec1::<f32>()).map_err(err)?;
+        let action: Vec<f32> = mean
+            .tanh()
+            .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
+            .map_err(err)?;
         let action: [f64; 5] = std::array::from_fn(|k| f64::from(action[k]));
         let timer = std::time::Instant::now();
-        let step = env.step(&task.from_policy_action(&action)).map_err(|e| e.to_string())?;
+        let step = env
+            .step(&task.from_policy_action(&action))
+            .map_err(|e| e.to_string())?;
         env_time += timer.elapsed().as_secs_f64();
         let next = step.observation.policy_input();
-        if config.reward == Reward::Dense && !expert.done(behaviour, &input) && expert.done(behaviour, &next) {
-            if let Some(r) = traj.rewards.last_mut() {
-                *r += 1.0;
-            }
+        let completed = !expert.done(behaviour, &input) && expert.done(behaviour, &next);
+        if let Some(r) = traj.rewards.last_mut()
+            && config.reward == Reward::Dense
+            && completed
+        {
+            *r += 1.0;
         }
         if step.truncated {
             traj.success = step.is_success && step.fault.is_none();
-            if traj.success {
-                if let Some(r) = traj.rewards.last_mut() {
-                    *r += config.success_reward;
-                }
+            if let Some(r) = traj.rewards.last_mut()
+                && traj.success
+            {
+                *r += config.success_reward;
             }
             return Ok((traj, env_time));
         }
@@ -339,43 +413,112 @@ fn rollout(
     }
 }
 
-/// Recomputes the episode with gradients and applies one clipped Adam step.
+/// Advantages and returns come from one pass without gradients over the whole episode
+/// (GAE, normalised advantages); then the episode is replayed in segments of `segment`
+/// decisions, each one clipped Adam step through the LSTM from the previous segment's
+/// (detached) state: n-step A3C with truncated backpropagation through time.
 fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32, String> {
     let model = shared.model;
     let n = traj.choices.len();
-    let compute = || -> candle_core::Result<(Tensor, candle_core::backprop::GradStore)> {
-        let features = model.features(&model::batch_tensor(&traj.inputs)?)?.detach();
-        let (mut h, mut c) = Model::zero_state()?;
-        let mut hs = Vec::with_capacity(n);
-        for t in 0..n {
+    let features = model
+        .features(&model::batch_tensor(&traj.inputs).map_err(err)?)
+        .map_err(err)?
+        .detach();
+    let lstm = |from: usize,
+                to: usize,
+                h: &Tensor,
+                c: &Tensor|
+     -> candle_core::Result<(Tensor, Tensor, Tensor)> {
+        let (mut h, mut c) = (h.clone(), c.clone());
+        let mut hs = Vec::with_capacity(to - from);
+        for t in from..to {
             let (h2, c2) = model.lstm_step(&features.narrow(0, t, 1)?, &h, &c)?;
             hs.push(h2.clone());
             h = h2;
             c = c2;
         }
-        let hs = Tensor::cat(&hs, 0)?;
-        let (logits, values) = model.actor_critic(&hs)?;
-        let values = values.flatten_all()?;
-        let value_list: Vec<f64> = values.to_vec1::<f32>()?.iter().map(|v| f64::from(*v)).collect();
-        let (adv, returns) = gae(&traj.rewards, &value_list, config.gamma, config.gae_lambda);
-        let adv = Tensor::from_vec(adv.iter().map(|a| *a as f32).collect::<Vec<_>>(), n, &Device::Cpu)?;
-        let returns = Tensor::from_vec(returns.iter().map(|r| *r as f32).collect::<Vec<_>>(), n, &Device::Cpu)?;
-        let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
-        let choices = Tensor::from_vec(traj.choices.iter().map(|c| *c as u32).collect::<Vec<_>>(), (n, 1), &Device::Cpu)?;
-        let chosen = log_probs.gather(&choices, 1)?.flatten_all()?;
-        let entropy = log_probs.exp()?.mul(&log_probs)?.sum(1)?.neg()?;
-        let policy_loss = chosen.mul(&adv)?.neg()?.mean_all()?;
-        let value_loss = values.sub(&returns)?.sqr()?.mean_all()?;
-        let loss = policy_loss
-            .add(&(value_loss * config.value_coef)?)?
-            .sub(&(entropy.mean_all()? * config.entropy_coef)?)?;
-        let mut grads = loss.backward()?;
-        clip_grad_norm(&mut grads, &model.part_vars(Part::Arbiter), config.grad_clip)?;
-        Ok((loss, grads))
+        Ok((Tensor::cat(&hs, 0)?, h, c))
     };
-    let (loss, grads) = compute().map_err(err)?;
-    shared.optimiser.lock().map_err(|_| "optimiser lock poisoned".to_string())?.step(&grads).map_err(err)?;
-    loss.to_scalar::<f32>().map_err(err)
+    let (h0, c0) = Model::zero_state().map_err(err)?;
+    let targets = || -> candle_core::Result<(Vec<f64>, Vec<f64>)> {
+        let (hs, _, _) = lstm(0, n, &h0, &c0)?;
+        let (_, values) = model.actor_critic(&hs.detach())?;
+        let values: Vec<f64> = values
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .iter()
+            .map(|v| f64::from(*v))
+            .collect();
+        Ok(gae(&traj.rewards, &values, config.gamma, config.gae_lambda))
+    };
+    let (mut adv, returns) = targets().map_err(err)?;
+    let mean = adv.iter().sum::<f64>() / n as f64;
+    let std = (adv.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / n as f64)
+        .sqrt()
+        .max(1e-6);
+    adv.iter_mut().for_each(|a| *a = (*a - mean) / std);
+    let (mut h, mut c) = (h0, c0);
+    let mut total = 0.0f32;
+    let mut start = 0;
+    while start < n {
+        let end = (start + config.segment).min(n);
+        let step = |h: &Tensor,
+                    c: &Tensor|
+         -> candle_core::Result<(
+            f32,
+            candle_core::backprop::GradStore,
+            Tensor,
+            Tensor,
+        )> {
+            let (hs, h_end, c_end) = lstm(start, end, h, c)?;
+            let (logits, values) = model.actor_critic(&hs)?;
+            let values = values.flatten_all()?;
+            let m = end - start;
+            let to_tensor = |v: &[f64]| {
+                Tensor::from_vec(
+                    v.iter().map(|x| *x as f32).collect::<Vec<_>>(),
+                    m,
+                    &Device::Cpu,
+                )
+            };
+            let seg_adv = to_tensor(&adv[start..end])?;
+            let seg_ret = to_tensor(&returns[start..end])?;
+            let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+            let choices: Vec<u32> = traj.choices[start..end].iter().map(|c| *c as u32).collect();
+            let choices = Tensor::from_vec(choices, (m, 1), &Device::Cpu)?;
+            let chosen = log_probs.gather(&choices, 1)?.flatten_all()?;
+            let entropy = log_probs.exp()?.mul(&log_probs)?.sum(1)?.neg()?;
+            let policy_loss = chosen.mul(&seg_adv)?.neg()?.mean_all()?;
+            let value_loss = values.sub(&seg_ret)?.sqr()?.mean_all()?;
+            let loss = policy_loss
+                .add(&(value_loss * config.value_coef)?)?
+                .sub(&(entropy.mean_all()? * config.entropy_coef)?)?;
+            let mut grads = loss.backward()?;
+            clip_grad_norm(
+                &mut grads,
+                &model.part_vars(Part::Arbiter),
+                config.grad_clip,
+            )?;
+            Ok((
+                loss.to_scalar::<f32>()?,
+                grads,
+                h_end.detach(),
+                c_end.detach(),
+            ))
+        };
+        let (loss, grads, h_end, c_end) = step(&h, &c).map_err(err)?;
+        shared
+            .optimiser
+            .lock()
+            .map_err(|_| "optimiser lock poisoned".to_string())?
+            .step(&grads)
+            .map_err(err)?;
+        total += loss;
+        h = h_end;
+        c = c_end;
+        start = end;
+    }
+    Ok(total)
 }
 
 /// Scales the gradients of `vars` so their global L2 norm is at most `max_norm`.

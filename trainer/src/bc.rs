@@ -187,11 +187,13 @@ impl BcTrainer {
         expert: Expert,
         seed: u64,
     ) -> Result<BcTrainer, String> {
-        let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse).map_err(|e| e.to_string())?;
+        let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)
+            .map_err(|e| e.to_string())?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         // The model is re-created after warm-up with the measured normaliser; the draw
         // order stays fixed so the run is reproducible.
-        let placeholder = Model::new(&mut ChaCha8Rng::seed_from_u64(seed), &[0.0; 28], &[1.0; 28]).map_err(candle_err)?;
+        let placeholder = Model::new(&mut ChaCha8Rng::seed_from_u64(seed), &[0.0; 28], &[1.0; 28])
+            .map_err(candle_err)?;
         let mut trainer = BcTrainer {
             task,
             strategy,
@@ -212,7 +214,13 @@ impl BcTrainer {
         for _ in 0..trainer.config.warmup_episodes {
             trainer.episode(None)?;
         }
-        let inputs: Vec<Input> = trainer.data.per_head.iter().flatten().map(|(x, _)| *x).collect();
+        let inputs: Vec<Input> = trainer
+            .data
+            .per_head
+            .iter()
+            .flatten()
+            .map(|(x, _)| *x)
+            .collect();
         let (mean, std) = normaliser(&inputs);
         trainer.model = Model::new(&mut rng, &mean, &std).map_err(candle_err)?;
         trainer.rng = rng;
@@ -232,18 +240,32 @@ impl BcTrainer {
         Ok(())
     }
 
-    fn train_stage(&mut self, head: Head, eval_every: usize, eval: Option<EvalHook>) -> Result<(), String> {
+    /// Trains one head until its rolling success saturates or its budget is spent.
+    pub fn train_stage(
+        &mut self,
+        head: Head,
+        eval_every: usize,
+        eval: Option<EvalHook>,
+    ) -> Result<(), String> {
         let frozen = self.strategy.freezes() && head != Head::Approach;
         let mut vars = self.model.part_vars(Part::Head(head));
         if !frozen {
             vars.extend(self.model.part_vars(Part::Features));
         }
-        let params = ParamsAdamW { lr: self.config.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() };
+        let params = ParamsAdamW {
+            lr: self.config.learning_rate,
+            weight_decay: 0.0,
+            ..ParamsAdamW::default()
+        };
         let mut opt = AdamW::new(vars, params).map_err(candle_err)?;
         let mut recent: Vec<bool> = Vec::new();
         let start = self.episodes_used;
         let mut saturated = false;
-        let warmup_in_stage = if head == self.strategy.stages()[0] { self.config.warmup_episodes } else { 0 };
+        let warmup_in_stage = if head == self.strategy.stages()[0] {
+            self.config.warmup_episodes
+        } else {
+            0
+        };
         while self.episodes_used - start + warmup_in_stage < self.config.stage_budget {
             let success = self.episode(Some(head))?;
             let loss = self.update(head, frozen, &mut opt)?;
@@ -257,9 +279,12 @@ impl BcTrainer {
                 rolling_success: rolling,
                 loss,
             });
-            if let Some(eval) = eval.filter(|_| eval_every > 0 && self.episodes_used % eval_every == 0) {
+            if let Some(eval) =
+                eval.filter(|_| eval_every > 0 && self.episodes_used.is_multiple_of(eval_every))
+            {
                 let success = eval(&self.model, head)?;
-                self.evaluations.push((self.episodes_used, head.name(), success));
+                self.evaluations
+                    .push((self.episodes_used, head.name(), success));
             }
             if window.len() == self.config.window && rolling >= self.config.threshold {
                 saturated = true;
@@ -278,14 +303,29 @@ impl BcTrainer {
     }
 
     /// The learner's action for `head`: sampled when `explore`, else tanh(mean).
-    fn learner_action(&mut self, head: Head, input: &Input, explore: bool) -> Result<Action, String> {
+    fn learner_action(
+        &mut self,
+        head: Head,
+        input: &Input,
+        explore: bool,
+    ) -> Result<Action, String> {
         let x = model::input_tensor(input).map_err(candle_err)?;
         let f = self.model.features(&x).map_err(candle_err)?;
         let (mean, log_std) = self.model.head(head, &f).map_err(candle_err)?;
-        let mean = mean.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(candle_err)?;
-        let log_std = log_std.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(candle_err)?;
+        let mean = mean
+            .flatten_all()
+            .and_then(|t| t.to_vec1::<f32>())
+            .map_err(candle_err)?;
+        let log_std = log_std
+            .flatten_all()
+            .and_then(|t| t.to_vec1::<f32>())
+            .map_err(candle_err)?;
         Ok(std::array::from_fn(|k| {
-            let noise: f32 = if explore { self.rng.sample(StandardNormal) } else { 0.0 };
+            let noise: f32 = if explore {
+                self.rng.sample(StandardNormal)
+            } else {
+                0.0
+            };
             (mean[k] + log_std[k].exp() * noise).tanh()
         }))
     }
@@ -304,7 +344,11 @@ impl BcTrainer {
         loop {
             let input = obs.policy_input();
             let phase = self.expert.phase(&input);
-            let label_head = if stage == Some(Head::EndToEnd) { Head::EndToEnd } else { phase.head() };
+            let label_head = if stage == Some(Head::EndToEnd) {
+                Head::EndToEnd
+            } else {
+                phase.head()
+            };
             let label = if label_head == Head::EndToEnd {
                 self.expert.act(&input)
             } else {
@@ -313,8 +357,12 @@ impl BcTrainer {
             self.data.per_head[label_head.index()].push((input, label));
             let action = match stage {
                 None => label,
-                Some(Head::EndToEnd) => self.learner_action(Head::EndToEnd, &input, self.config.explore)?,
-                Some(h) if h == phase.head() => self.learner_action(h, &input, self.config.explore)?,
+                Some(Head::EndToEnd) => {
+                    self.learner_action(Head::EndToEnd, &input, self.config.explore)?
+                }
+                Some(h) if h == phase.head() => {
+                    self.learner_action(h, &input, self.config.explore)?
+                }
                 Some(_) if self.strategy.sequential() && self.learnt.contains(&phase.head()) => {
                     self.learner_action(phase.head(), &input, false)?
                 }
@@ -326,8 +374,12 @@ impl BcTrainer {
             self.env_time_s += timer.elapsed().as_secs_f64();
             let next = step.observation.policy_input();
             completed |= match stage {
-                Some(Head::Approach) => phase == Behaviour::Approach && self.expert.done(Behaviour::Approach, &next),
-                Some(Head::Grasp) => phase == Behaviour::Grasp && self.expert.done(Behaviour::Grasp, &next),
+                Some(Head::Approach) => {
+                    phase == Behaviour::Approach && self.expert.done(Behaviour::Approach, &next)
+                }
+                Some(Head::Grasp) => {
+                    phase == Behaviour::Grasp && self.expert.done(Behaviour::Grasp, &next)
+                }
                 _ => false,
             };
             if step.truncated {
@@ -350,10 +402,14 @@ impl BcTrainer {
         let mut total = 0.0f32;
         for _ in 0..self.config.updates_per_episode {
             let n = self.config.batch_size.min(data.len());
-            let picks: Vec<usize> = (0..n).map(|_| self.rng.random_range(0..data.len())).collect();
+            let picks: Vec<usize> = (0..n)
+                .map(|_| self.rng.random_range(0..data.len()))
+                .collect();
             let inputs: Vec<Input> = picks.iter().map(|&i| data[i].0).collect();
             let labels: Vec<f32> = picks.iter().flat_map(|&i| data[i].1).collect();
-            let noise: Vec<f32> = (0..n * 5).map(|_| self.rng.sample::<f32, _>(StandardNormal)).collect();
+            let noise: Vec<f32> = (0..n * 5)
+                .map(|_| self.rng.sample::<f32, _>(StandardNormal))
+                .collect();
             let loss = (|| -> candle_core::Result<Tensor> {
                 let x = model::batch_tensor(&inputs)?;
                 let mut f = self.model.features(&x)?;

@@ -32,7 +32,12 @@ pub struct BlobController<'a> {
 
 impl<'a> BlobController<'a> {
     pub fn new(policy: Policy<'a>, sequencing: Sequencing) -> Self {
-        BlobController { policy, state: PolicyState::new(), sequencing, refused_steps: 0 }
+        BlobController {
+            policy,
+            state: PolicyState::new(),
+            sequencing,
+            refused_steps: 0,
+        }
     }
 }
 
@@ -45,9 +50,10 @@ impl Controller for BlobController<'_> {
         let out = match self.sequencing {
             Sequencing::Arbiter => self.policy.step(&mut self.state, input).map(|o| o.action),
             Sequencing::Head(head) => self.policy.head_action(head, input, None).map(|o| o.action),
-            Sequencing::Expert(expert) => {
-                self.policy.head_action(expert.phase(input).head(), input, None).map(|o| o.action)
-            }
+            Sequencing::Expert(expert) => self
+                .policy
+                .head_action(expert.phase(input).head(), input, None)
+                .map(|o| o.action),
         };
         out.unwrap_or_else(|_| {
             self.refused_steps += 1;
@@ -96,10 +102,13 @@ pub fn run_blob(
     offset: usize,
     threads: usize,
 ) -> Result<Vec<EpisodeResult>, String> {
-    let policy = Policy::from_blob(blob).map_err(|e| format!("the policy blob is invalid: {e:?}"))?;
+    let policy =
+        Policy::from_blob(blob).map_err(|e| format!("the policy blob is invalid: {e:?}"))?;
     let seeds: Vec<u64> = (0..episodes).map(|i| eval_seed(seed, offset + i)).collect();
-    rollout::run_episodes(scene, task, &seeds, threads, || BlobController::new(policy, sequencing))
-        .map_err(|e| e.to_string())
+    rollout::run_episodes(scene, task, &seeds, threads, || {
+        BlobController::new(policy, sequencing)
+    })
+    .map_err(|e| e.to_string())
 }
 
 /// Evaluates `blob` deterministically on `episodes` evaluation seeds, starting at `offset`.
@@ -114,6 +123,8 @@ pub fn evaluate_blob(
     offset: usize,
     threads: usize,
 ) -> Result<EvalReport, String> {
-    let results = run_blob(scene, task, blob, sequencing, seed, episodes, offset, threads)?;
+    let results = run_blob(
+        scene, task, blob, sequencing, seed, episodes, offset, threads,
+    )?;
     Ok(EvalReport::from_results(&results))
 }

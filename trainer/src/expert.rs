@@ -91,7 +91,11 @@ fn norm2(v: [f32; 3]) -> f32 {
 
 impl Expert {
     pub fn new(object: Object, rest_height: f64, config: ExpertConfig) -> Expert {
-        Expert { config, rest_height: rest_height as f32, yaw_period: object.yaw_period() as f32 }
+        Expert {
+            config,
+            rest_height: rest_height as f32,
+            yaw_period: object.yaw_period() as f32,
+        }
     }
 
     /// The yaw the gripper must turn by to face the block, reduced by the block's symmetry.
@@ -144,7 +148,8 @@ impl Expert {
             Behaviour::Retract => {
                 let v = View(input);
                 let (o, g) = (v.object(), v.goal());
-                let d = ((o[0] - g[0]).powi(2) + (o[1] - g[1]).powi(2) + (o[2] - g[2]).powi(2)).sqrt();
+                let d =
+                    ((o[0] - g[0]).powi(2) + (o[1] - g[1]).powi(2) + (o[2] - g[2]).powi(2)).sqrt();
                 d < sim_harness::env::DISTANCE_THRESHOLD as f32
             }
         }
@@ -185,6 +190,12 @@ impl Expert {
             }
         };
         let p = |e: f32| (e * c.gain).clamp(-1.0, 1.0);
-        [p(target_delta[0]), p(target_delta[1]), p(target_delta[2]), yaw, gripper]
+        [
+            p(target_delta[0]),
+            p(target_delta[1]),
+            p(target_delta[2]),
+            yaw,
+            gripper,
+        ]
     }
 }

@@ -43,9 +43,14 @@ pub fn evaluate_expert(
     align_yaw: bool,
 ) -> Result<ExpertReport, SimError> {
     let scene = Scene::load(object)?;
-    let config = ExpertConfig { align_yaw_enabled: align_yaw, ..ExpertConfig::default() };
+    let config = ExpertConfig {
+        align_yaw_enabled: align_yaw,
+        ..ExpertConfig::default()
+    };
     let expert = Expert::new(object, scene.initial().height_offset, config);
-    let seeds: Vec<u64> = (0..episodes as u64).map(|i| episode_seed(seed, i)).collect();
+    let seeds: Vec<u64> = (0..episodes as u64)
+        .map(|i| episode_seed(seed, i))
+        .collect();
     let results = rollout::run_episodes(&scene, task, &seeds, threads, || {
         move |input: &[f32; 28]| expert.act(input)
     })?;
@@ -53,14 +58,23 @@ pub fn evaluate_expert(
 }
 
 /// Summarises episode results, with success by block-misalignment bin.
-pub fn report(task: Task, object: Object, align_yaw: bool, results: &[EpisodeResult]) -> ExpertReport {
+pub fn report(
+    task: Task,
+    object: Object,
+    align_yaw: bool,
+    results: &[EpisodeResult],
+) -> ExpertReport {
     let n = results.len();
     let successes = results.iter().filter(|r| r.success).count();
-    let steps: Vec<f64> =
-        results.iter().filter(|r| r.success).filter_map(|r| r.first_success_step).map(|s| s as f64).collect();
+    let steps: Vec<f64> = results
+        .iter()
+        .filter(|r| r.success)
+        .filter_map(|r| r.first_success_step)
+        .map(|s| s as f64)
+        .collect();
     let period = object.yaw_period();
     let width = period / 2.0 / YAW_BINS as f64;
-    let mut bins = vec![(0usize, 0usize); YAW_BINS];
+    let mut bins = [(0usize, 0usize); YAW_BINS];
     for r in results {
         let folded = r.initial.object_yaw.rem_euclid(period);
         let misalignment = folded.min(period - folded);
@@ -73,17 +87,29 @@ pub fn report(task: Task, object: Object, align_yaw: bool, results: &[EpisodeRes
         object: object.name().into(),
         yaw_alignment: align_yaw,
         episodes: n,
-        success_rate: if n == 0 { 0.0 } else { successes as f64 / n as f64 },
+        success_rate: if n == 0 {
+            0.0
+        } else {
+            successes as f64 / n as f64
+        },
         ci95: wilson95(successes, n),
         sim_faults: results.iter().filter(|r| r.sim_fault).count(),
-        mean_steps_to_success: (!steps.is_empty()).then(|| steps.iter().sum::<f64>() / steps.len() as f64),
+        mean_steps_to_success: (!steps.is_empty())
+            .then(|| steps.iter().sum::<f64>() / steps.len() as f64),
         by_yaw_bin: bins
             .iter()
             .enumerate()
             .map(|(i, &(count, ok))| YawBin {
-                misalignment_deg: [(i as f64 * width).to_degrees(), ((i + 1) as f64 * width).to_degrees()],
+                misalignment_deg: [
+                    (i as f64 * width).to_degrees(),
+                    ((i + 1) as f64 * width).to_degrees(),
+                ],
                 episodes: count,
-                success_rate: if count == 0 { 0.0 } else { ok as f64 / count as f64 },
+                success_rate: if count == 0 {
+                    0.0
+                } else {
+                    ok as f64 / count as f64
+                },
             })
             .collect(),
     }

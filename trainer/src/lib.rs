@@ -3,8 +3,9 @@
 
 pub mod a3c;
 pub mod bc;
-pub mod expert;
+pub mod compare;
 pub mod evaluate;
+pub mod expert;
 pub mod expert_eval;
 pub mod model;
 pub mod plot;

@@ -12,7 +12,10 @@ use trainer::expert_eval::evaluate_expert;
 use trainer::run::{RunConfig, run_all};
 
 #[derive(Parser)]
-#[command(name = "trainer", about = "subsume trainer: experts, behaviour cloning, choreographer")]
+#[command(
+    name = "trainer",
+    about = "subsume trainer: experts, behaviour cloning, choreographer"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -50,6 +53,10 @@ struct Train {
     /// Episode budget of each behaviour-cloning stage.
     #[arg(long, default_value_t = BcConfig::default().stage_budget)]
     stage_budget: usize,
+    /// Discount of the choreographer (default: 0.5 for dense rewards, which are immediate;
+    /// 0.99 for sparse ones, which must reach back across the episode).
+    #[arg(long)]
+    gamma: Option<f64>,
     /// Episode budget of the choreographer.
     #[arg(long, default_value_t = A3cConfig::default().budget)]
     choreographer_budget: usize,
@@ -69,6 +76,23 @@ struct Train {
 enum Command {
     /// Everything: behaviours, choreographer, export, final evaluation.
     All(Train),
+    /// Compare the five behaviour-cloning strategies of the paper's Table I on the same seeds.
+    Compare {
+        #[command(flatten)]
+        common: Common,
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        #[arg(long, default_value_t = BcConfig::default().stage_budget)]
+        stage_budget: usize,
+        #[arg(long, default_value_t = 25)]
+        eval_every: usize,
+        #[arg(long, default_value_t = 30)]
+        periodic_eval_episodes: usize,
+        #[arg(long, default_value_t = 200)]
+        eval_episodes: usize,
+        #[arg(long = "run-dir", default_value = "runs/compare")]
+        run_dir: PathBuf,
+    },
     /// Evaluate an exported policy blob (deterministic, evaluation seeds).
     Eval {
         #[command(flatten)]
@@ -102,8 +126,16 @@ fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::All(train) => {
             let threads = threads(train.common.threads);
-            let bc = BcConfig { stage_budget: train.stage_budget, ..BcConfig::default() };
+            let bc = BcConfig {
+                stage_budget: train.stage_budget,
+                ..BcConfig::default()
+            };
+            let gamma = train.gamma.unwrap_or(match train.reward {
+                Reward::Dense => 0.5,
+                Reward::Sparse => 0.99,
+            });
             let a3c = A3cConfig {
+                gamma,
                 budget: train.choreographer_budget,
                 reward: train.reward,
                 schedule: train.schedule,
@@ -124,10 +156,52 @@ fn run(cli: Cli) -> Result<(), String> {
                 out: train.run_dir.clone(),
             };
             let summary = run_all(&config)?;
-            println!("{}", serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?);
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?
+            );
             Ok(())
         }
-        Command::Eval { common, blob, episodes, sequencing } => {
+        Command::Compare {
+            common,
+            seeds,
+            stage_budget,
+            eval_every,
+            periodic_eval_episodes,
+            eval_episodes,
+            run_dir,
+        } => {
+            let bc = BcConfig {
+                stage_budget,
+                ..BcConfig::default()
+            };
+            let rows = trainer::compare::compare(
+                common.task,
+                common.object,
+                seeds,
+                &bc,
+                eval_every,
+                periodic_eval_episodes,
+                eval_episodes,
+                threads(common.threads),
+                &run_dir,
+            )?;
+            let table =
+                std::fs::read_to_string(run_dir.join("compare.md")).map_err(|e| e.to_string())?;
+            println!("{table}");
+            eprintln!(
+                "{} runs; compare.csv, compare.md and plots/compare.svg in {}",
+                rows.len(),
+                run_dir.display()
+            );
+            Ok(())
+        }
+        Command::Eval {
+            common,
+            blob,
+            episodes,
+            sequencing,
+        } => {
             let bytes = std::fs::read(&blob).map_err(|e| format!("{}: {e}", blob.display()))?;
             let policy = policy_core::Policy::from_blob(&bytes)
                 .map_err(|e| format!("{} is not a valid policy blob: {e:?}", blob.display()))?;
@@ -174,16 +248,24 @@ fn run(cli: Cli) -> Result<(), String> {
             for bin in &report.by_yaw_bin {
                 println!(
                     "  misalignment {:>4.1}–{:>4.1}°: {:>5.1} % of {}",
-                    bin.misalignment_deg[0], bin.misalignment_deg[1], 100.0 * bin.success_rate, bin.episodes
+                    bin.misalignment_deg[0],
+                    bin.misalignment_deg[1],
+                    100.0 * bin.success_rate,
+                    bin.episodes
                 );
             }
             if let Some(path) = common.out {
                 let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
-                write_atomically(&path, format!("{json}\n").as_bytes()).map_err(|e| e.to_string())?;
+                write_atomically(&path, format!("{json}\n").as_bytes())
+                    .map_err(|e| e.to_string())?;
             }
             Ok(())
         }
-        Command::Expert { common, episodes, no_yaw } => {
+        Command::Expert {
+            common,
+            episodes,
+            no_yaw,
+        } => {
             let report = evaluate_expert(
                 common.task,
                 common.object,
@@ -216,7 +298,8 @@ fn run(cli: Cli) -> Result<(), String> {
                 );
             }
             if let Some(path) = common.out {
-                write_atomically(&path, format!("{json}\n").as_bytes()).map_err(|e| e.to_string())?;
+                write_atomically(&path, format!("{json}\n").as_bytes())
+                    .map_err(|e| e.to_string())?;
             }
             Ok(())
         }

@@ -9,7 +9,9 @@ use std::collections::BTreeMap;
 use candle_core::{D, DType, Device, Module, Tensor, Var};
 use candle_nn::Linear;
 use export::{Checkpoint, Meta};
-use policy_core::arch::{self, FEATURE_DIM, Head, LOG_STD_MAX, LOG_STD_MIN, LSTM_HIDDEN, ModelKind, OBS_DIM, Part, Role};
+use policy_core::arch::{
+    self, FEATURE_DIM, Head, LOG_STD_MAX, LOG_STD_MIN, LSTM_HIDDEN, ModelKind, OBS_DIM, Part, Role,
+};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -64,7 +66,9 @@ impl Model {
     }
 
     fn var(&self, name: &str) -> Result<&Var> {
-        self.vars.get(name).ok_or_else(|| candle_core::Error::Msg(format!("no parameter {name}")))
+        self.vars
+            .get(name)
+            .ok_or_else(|| candle_core::Error::Msg(format!("no parameter {name}")))
     }
 
     fn linear(&self, prefix: &str) -> Result<Linear> {
@@ -85,7 +89,9 @@ impl Model {
 
     /// Normalise, clip, and run the two ELU layers: (batch, 28) → (batch, 128).
     pub fn features(&self, obs: &Tensor) -> Result<Tensor> {
-        let n = obs.broadcast_sub(&self.norm_mean)?.broadcast_div(&self.norm_std)?;
+        let n = obs
+            .broadcast_sub(&self.norm_mean)?
+            .broadcast_div(&self.norm_std)?;
         let n = n.clamp(-OBS_CLIP, OBS_CLIP)?;
         let f1 = self.linear("features.0")?.forward(&n)?.elu(1.0)?;
         self.linear("features.2")?.forward(&f1)?.elu(1.0)
@@ -95,7 +101,10 @@ impl Model {
     pub fn head(&self, head: Head, features: &Tensor) -> Result<(Tensor, Tensor)> {
         let p = format!("heads.{}", head.name());
         let mean = self.linear(&format!("{p}.mean"))?.forward(features)?;
-        let log_std = self.linear(&format!("{p}.log_std"))?.forward(features)?.clamp(LOG_STD_MIN, LOG_STD_MAX)?;
+        let log_std = self
+            .linear(&format!("{p}.log_std"))?
+            .forward(features)?
+            .clamp(LOG_STD_MIN, LOG_STD_MAX)?;
         Ok((mean, log_std))
     }
 
@@ -121,7 +130,10 @@ impl Model {
 
     /// Actor logits (batch, 3) and critic value (batch, 1) from the LSTM output.
     pub fn actor_critic(&self, h: &Tensor) -> Result<(Tensor, Tensor)> {
-        Ok((self.linear("arbiter.actor")?.forward(h)?, self.linear("arbiter.critic")?.forward(h)?))
+        Ok((
+            self.linear("arbiter.actor")?.forward(h)?,
+            self.linear("arbiter.critic")?.forward(h)?,
+        ))
     }
 
     /// A zero LSTM state for a batch of one.
@@ -131,7 +143,11 @@ impl Model {
     }
 
     /// The parameters of `kind` as a float checkpoint (safetensors-ready).
-    pub fn checkpoint(&self, kind: ModelKind, meta: Meta) -> std::result::Result<Checkpoint, String> {
+    pub fn checkpoint(
+        &self,
+        kind: ModelKind,
+        meta: Meta,
+    ) -> std::result::Result<Checkpoint, String> {
         let mut tensors = BTreeMap::new();
         for spec in arch::tensors(kind) {
             let data = match spec.name {
@@ -142,7 +158,13 @@ impl Model {
                     .and_then(|v| v.as_tensor().flatten_all()?.to_vec1::<f32>())
                     .map_err(|e| e.to_string())?,
             };
-            tensors.insert(spec.name.to_string(), export::Tensor { shape: spec.shape.to_vec(), data });
+            tensors.insert(
+                spec.name.to_string(),
+                export::Tensor {
+                    shape: spec.shape.to_vec(),
+                    data,
+                },
+            );
         }
         Checkpoint::new(meta, tensors).map_err(|e| e.to_string())
     }
@@ -154,7 +176,8 @@ impl Model {
                 "normalizer.mean" => self.mean_values = tensor.data.clone(),
                 "normalizer.std" => self.std_values = tensor.data.clone(),
                 _ => {
-                    let t = Tensor::from_slice(&tensor.data, tensor.shape.as_slice(), &Device::Cpu)?;
+                    let t =
+                        Tensor::from_slice(&tensor.data, tensor.shape.as_slice(), &Device::Cpu)?;
                     self.var(name)?.set(&t)?;
                 }
             }
@@ -168,7 +191,14 @@ impl Model {
     pub fn snapshot(&self, part: Part) -> Result<Vec<Vec<u32>>> {
         self.part_vars(part)
             .iter()
-            .map(|v| Ok(v.as_tensor().flatten_all()?.to_vec1::<f32>()?.iter().map(|x| x.to_bits()).collect()))
+            .map(|v| {
+                Ok(v.as_tensor()
+                    .flatten_all()?
+                    .to_vec1::<f32>()?
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect())
+            })
             .collect()
     }
 }

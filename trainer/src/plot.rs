@@ -8,12 +8,17 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-const COLOURS: [&str; 6] = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"];
+const COLOURS: [&str; 6] = [
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
+];
 
 /// Renders `series` as an SVG document with axes, a legend and a title.
 pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> String {
     let (w, h, left, right, top, bottom) = (720.0, 420.0, 60.0, 170.0, 40.0, 50.0);
-    let x_max = series.iter().flat_map(|s| s.points.iter().map(|p| p.0)).fold(1.0f64, f64::max);
+    let x_max = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .fold(1.0f64, f64::max);
     let px = |x: f64| left + (w - left - right) * x / x_max;
     let py = |y: f64| top + (h - top - bottom) * (1.0 - y.clamp(0.0, 1.0));
     let mut svg = String::new();
@@ -22,7 +27,12 @@ pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">"#
     );
     let _ = write!(svg, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
-    let _ = write!(svg, r#"<text x="{}" y="22" font-size="15" text-anchor="middle">{}</text>"#, (w - right + left) / 2.0, escape(title));
+    let _ = write!(
+        svg,
+        r#"<text x="{}" y="22" font-size="15" text-anchor="middle">{}</text>"#,
+        (w - right + left) / 2.0,
+        escape(title)
+    );
     for k in 0..=5 {
         let y = k as f64 / 5.0;
         let _ = write!(
@@ -52,7 +62,13 @@ pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
         h - bottom,
         h - bottom
     );
-    let _ = write!(svg, r#"<text x="{}" y="{}" text-anchor="middle">{}</text>"#, (w - right + left) / 2.0, h - 12.0, escape(x_label));
+    let _ = write!(
+        svg,
+        r#"<text x="{}" y="{}" text-anchor="middle">{}</text>"#,
+        (w - right + left) / 2.0,
+        h - 12.0,
+        escape(x_label)
+    );
     let _ = write!(
         svg,
         r#"<text transform="translate(16,{}) rotate(-90)" text-anchor="middle">{}</text>"#,
@@ -61,8 +77,16 @@ pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
     );
     for (i, s) in series.iter().enumerate() {
         let colour = COLOURS[i % COLOURS.len()];
-        let path: Vec<String> = s.points.iter().map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y))).collect();
-        let _ = write!(svg, r#"<polyline fill="none" stroke="{colour}" stroke-width="2" points="{}"/>"#, path.join(" "));
+        let path: Vec<String> = s
+            .points
+            .iter()
+            .map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y)))
+            .collect();
+        let _ = write!(
+            svg,
+            r#"<polyline fill="none" stroke="{colour}" stroke-width="2" points="{}"/>"#,
+            path.join(" ")
+        );
         let ly = top + 18.0 * i as f64 + 10.0;
         let _ = write!(
             svg,
@@ -79,7 +103,9 @@ pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
 }
 
 fn escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
 }
 
 #[cfg(test)]
@@ -93,8 +119,14 @@ mod tests {
             "episodes",
             "success",
             &[
-                Series { name: "one".into(), points: vec![(0.0, 0.0), (10.0, 1.0)] },
-                Series { name: "two".into(), points: vec![(5.0, 0.5)] },
+                Series {
+                    name: "one".into(),
+                    points: vec![(0.0, 0.0), (10.0, 1.0)],
+                },
+                Series {
+                    name: "two".into(),
+                    points: vec![(5.0, 0.5)],
+                },
             ],
         );
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));

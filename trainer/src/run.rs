@@ -87,7 +87,12 @@ fn meta(config: &RunConfig, kind: ModelKind) -> Meta {
     meta
 }
 
-fn blob_of(model: &Model, kind: ModelKind, config: &RunConfig, precision: Precision) -> Result<(Checkpoint, Vec<u8>), String> {
+fn blob_of(
+    model: &Model,
+    kind: ModelKind,
+    config: &RunConfig,
+    precision: Precision,
+) -> Result<(Checkpoint, Vec<u8>), String> {
     let checkpoint = model.checkpoint(kind, meta(config, kind))?;
     let blob = export::encode(&checkpoint, precision).map_err(|e| e.to_string())?;
     Ok((checkpoint, blob))
@@ -102,25 +107,55 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
     }
     write_json(&out.join("config.json"), config)?;
     let scene = Scene::load(config.object).map_err(|e| e.to_string())?;
-    let expert = Expert::new(config.object, scene.initial().height_offset, ExpertConfig::default());
+    let expert = Expert::new(
+        config.object,
+        scene.initial().height_offset,
+        ExpertConfig::default(),
+    );
     let eval_time = std::sync::Mutex::new(0.0f64);
-    let timed_eval = |blob: &[u8], sequencing: Sequencing, episodes: usize, threads: usize| -> Result<EvalReport, String> {
+    let timed_eval = |blob: &[u8],
+                      sequencing: Sequencing,
+                      episodes: usize,
+                      threads: usize|
+     -> Result<EvalReport, String> {
         let t = Instant::now();
-        let r = evaluate_blob(&scene, config.task, blob, sequencing, config.seed, episodes, 0, threads);
+        let r = evaluate_blob(
+            &scene,
+            config.task,
+            blob,
+            sequencing,
+            config.seed,
+            episodes,
+            0,
+            threads,
+        );
         if let Ok(mut total) = eval_time.lock() {
             *total += t.elapsed().as_secs_f64();
         }
         r
     };
 
-    let mut bc = BcTrainer::new(&scene, config.task, config.strategy, config.bc.clone(), expert, config.seed)?;
+    let mut bc = BcTrainer::new(
+        &scene,
+        config.task,
+        config.strategy,
+        config.bc.clone(),
+        expert,
+        config.seed,
+    )?;
     let bc_eval = |model: &Model, head: Head| -> Result<f64, String> {
         let (kind, sequencing) = match head {
             Head::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
             _ => (ModelKind::Behaviours, Sequencing::Expert(expert)),
         };
         let (_, blob) = blob_of(model, kind, config, Precision::F32)?;
-        Ok(timed_eval(&blob, sequencing, config.periodic_eval_episodes, config.threads)?.success_rate)
+        Ok(timed_eval(
+            &blob,
+            sequencing,
+            config.periodic_eval_episodes,
+            config.threads,
+        )?
+        .success_rate)
     };
     bc.train(config.eval_every, Some(&bc_eval))?;
 
@@ -134,15 +169,38 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         }
     }
     let mut env_time_s = bc.env_time_s;
-    let mut metrics = String::from("stage,episode,train_success,rolling_success,loss,eval_success,admissible_share\n");
+    let mut metrics = String::from(
+        "stage,episode,train_success,rolling_success,loss,eval_success,admissible_share\n",
+    );
     for l in &bc.log {
-        let eval = bc.evaluations.iter().find(|e| e.0 == l.episode).map(|e| e.2.to_string()).unwrap_or_default();
-        let _ = writeln!(metrics, "{},{},{},{:.4},{:.6},{eval},", l.stage, l.episode, u8::from(l.stage_success), l.rolling_success, l.loss);
+        let eval = bc
+            .evaluations
+            .iter()
+            .find(|e| e.0 == l.episode)
+            .map(|e| e.2.to_string())
+            .unwrap_or_default();
+        let _ = writeln!(
+            metrics,
+            "{},{},{},{:.4},{:.6},{eval},",
+            l.stage,
+            l.episode,
+            u8::from(l.stage_success),
+            l.rolling_success,
+            l.loss
+        );
     }
     let mut plot_series: Vec<Series> = Vec::new();
     for &head in config.strategy.stages() {
-        let points: Vec<(f64, f64)> = bc.log.iter().filter(|l| l.stage == head.name()).map(|l| (l.episode as f64, l.rolling_success)).collect();
-        plot_series.push(Series { name: format!("{} (rolling)", head.name()), points });
+        let points: Vec<(f64, f64)> = bc
+            .log
+            .iter()
+            .filter(|l| l.stage == head.name())
+            .map(|l| (l.episode as f64, l.rolling_success))
+            .collect();
+        plot_series.push(Series {
+            name: format!("{} (rolling)", head.name()),
+            points,
+        });
     }
 
     let (kind, sequencing, behaviours_success) = if config.strategy == Strategy::EndToEnd {
@@ -150,12 +208,23 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
     } else {
         let (checkpoint, blob) = blob_of(&bc.model, ModelKind::Behaviours, config, Precision::F32)?;
         checkpoint
-            .save(&out.join("checkpoints/behaviours.safetensors"), &out.join("checkpoints/behaviours.json"))
+            .save(
+                &out.join("checkpoints/behaviours.safetensors"),
+                &out.join("checkpoints/behaviours.json"),
+            )
             .map_err(|e| e.to_string())?;
-        let composed = timed_eval(&blob, Sequencing::Expert(expert), config.periodic_eval_episodes.max(100), config.threads)?;
+        let composed = timed_eval(
+            &blob,
+            Sequencing::Expert(expert),
+            config.periodic_eval_episodes.max(100),
+            config.threads,
+        )?;
         let choreo_eval = |model: &Model| -> Result<f64, String> {
             let (_, blob) = blob_of(model, ModelKind::Deployed, config, Precision::F32)?;
-            Ok(timed_eval(&blob, Sequencing::Arbiter, config.periodic_eval_episodes, 1)?.success_rate)
+            Ok(
+                timed_eval(&blob, Sequencing::Arbiter, config.periodic_eval_episodes, 1)?
+                    .success_rate,
+            )
         };
         let mut a3c_config = config.a3c.clone();
         a3c_config.reward = config.reward;
@@ -174,7 +243,12 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         stages.choreographer = choreo.episodes;
         env_time_s += choreo.env_time_s;
         for l in &choreo.log {
-            let eval = choreo.evaluations.iter().find(|e| e.0 == l.episode).map(|e| e.1.to_string()).unwrap_or_default();
+            let eval = choreo
+                .evaluations
+                .iter()
+                .find(|e| e.0 == l.episode)
+                .map(|e| e.1.to_string())
+                .unwrap_or_default();
             let _ = writeln!(
                 metrics,
                 "choreographer,{},{},{:.4},{:.6},{eval},{:.3}",
@@ -187,31 +261,64 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         }
         plot_series.push(Series {
             name: "choreographer (rolling)".into(),
-            points: choreo.log.iter().map(|l| (l.episode as f64, l.rolling_success)).collect(),
+            points: choreo
+                .log
+                .iter()
+                .map(|l| (l.episode as f64, l.rolling_success))
+                .collect(),
         });
-        (ModelKind::Deployed, Sequencing::Arbiter, Some(composed.success_rate))
+        (
+            ModelKind::Deployed,
+            Sequencing::Arbiter,
+            Some(composed.success_rate),
+        )
     };
-    let mut eval_points: Vec<(f64, f64)> = bc.evaluations.iter().map(|e| (e.0 as f64, e.2)).collect();
+    let mut eval_points: Vec<(f64, f64)> =
+        bc.evaluations.iter().map(|e| (e.0 as f64, e.2)).collect();
     if !eval_points.is_empty() {
         eval_points.sort_by(|a, b| a.0.total_cmp(&b.0));
-        plot_series.push(Series { name: "periodic eval".into(), points: eval_points });
+        plot_series.push(Series {
+            name: "periodic eval".into(),
+            points: eval_points,
+        });
     }
 
     let checkpoint = bc.model.checkpoint(kind, meta(config, kind))?;
     checkpoint
-        .save(&out.join("checkpoints/policy.safetensors"), &out.join("checkpoints/policy.json"))
+        .save(
+            &out.join("checkpoints/policy.safetensors"),
+            &out.join("checkpoints/policy.json"),
+        )
         .map_err(|e| e.to_string())?;
-    let blob_f32 = export::write_blob(&checkpoint, Precision::F32, &out.join("policy-f32.blob")).map_err(|e| e.to_string())?;
-    let blob_int8 = export::write_blob(&checkpoint, Precision::Int8, &out.join("policy-int8.blob")).map_err(|e| e.to_string())?;
-    let final_eval = timed_eval(&blob_f32, sequencing, config.final_eval_episodes, config.threads)?;
-    let int8_eval = timed_eval(&blob_int8, sequencing, config.final_eval_episodes, config.threads)?;
+    let blob_f32 = export::write_blob(&checkpoint, Precision::F32, &out.join("policy-f32.blob"))
+        .map_err(|e| e.to_string())?;
+    let blob_int8 = export::write_blob(&checkpoint, Precision::Int8, &out.join("policy-int8.blob"))
+        .map_err(|e| e.to_string())?;
+    let final_eval = timed_eval(
+        &blob_f32,
+        sequencing,
+        config.final_eval_episodes,
+        config.threads,
+    )?;
+    let int8_eval = timed_eval(
+        &blob_int8,
+        sequencing,
+        config.final_eval_episodes,
+        config.threads,
+    )?;
 
     write_atomically(&out.join("metrics.csv"), metrics.as_bytes()).map_err(|e| e.to_string())?;
-    let title = format!("{} / {} / {}: success vs training episodes", config.task.name(), config.object.name(), config.strategy.name());
+    let title = format!(
+        "{} / {} / {}: success vs training episodes",
+        config.task.name(),
+        config.object.name(),
+        config.strategy.name()
+    );
     let svg = line_plot(&title, "training episodes", "success rate", &plot_series);
     write_atomically(&out.join("plots/success.svg"), svg.as_bytes()).map_err(|e| e.to_string())?;
 
-    let total: usize = stages.approach + stages.grasp + stages.retract + stages.end_to_end + stages.choreographer;
+    let total: usize =
+        stages.approach + stages.grasp + stages.retract + stages.end_to_end + stages.choreographer;
     let eval_wall_s = eval_time.lock().map(|t| *t).unwrap_or(0.0);
     let summary = Summary {
         task: config.task.name().into(),

@@ -16,7 +16,10 @@ pub fn wilson95(successes: usize, n: usize) -> [f64; 2] {
 
 /// Mixes a run seed and an index into an independent episode seed (SplitMix64).
 pub fn episode_seed(seed: u64, index: u64) -> u64 {
-    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+    let mut z = seed
+        ^ index
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(0xD1B5_4A32_D192_ED03);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -30,7 +33,10 @@ mod tests {
     fn wilson_matches_known_values() {
         // 95 of 100: the textbook Wilson interval is [0.8883, 0.9785].
         let [lo, hi] = wilson95(95, 100);
-        assert!((lo - 0.8883).abs() < 1e-3 && (hi - 0.9785).abs() < 1e-3, "{lo} {hi}");
+        assert!(
+            (lo - 0.8883).abs() < 1e-3 && (hi - 0.9785).abs() < 1e-3,
+            "{lo} {hi}"
+        );
         let [lo, hi] = wilson95(100, 100);
         assert!(hi == 1.0 && (lo - 0.9630).abs() < 1e-3, "{lo}");
     }

@@ -55,7 +55,11 @@ pub fn run(root: &Path) -> Result<PathBuf, String> {
     let fetch = fetch_wheel(&wheels, &FETCH_WHEEL)?;
 
     install_dir(&deps, "mujoco", |tmp| {
-        unzip(&mujoco, tmp, &["mujoco/libmujoco.so.3.17.0", "mujoco/include/*"])?;
+        unzip(
+            &mujoco,
+            tmp,
+            &["mujoco/libmujoco.so.3.17.0", "mujoco/include/*"],
+        )?;
         let lib = tmp.join("lib");
         fs::create_dir_all(&lib).map_err(io_err(&lib))?;
         let so = lib.join("libmujoco.so.3.17.0");
@@ -95,7 +99,10 @@ pub fn run(root: &Path) -> Result<PathBuf, String> {
     })?;
 
     fs::write(&stamp, stamp_text).map_err(io_err(&stamp))?;
-    println!("xtask: setup: MuJoCo 3.17.0 and the Fetch model are in {}", deps.display());
+    println!(
+        "xtask: setup: MuJoCo 3.17.0 and the Fetch model are in {}",
+        deps.display()
+    );
     Ok(deps)
 }
 
@@ -114,13 +121,20 @@ fn fetch_wheel(dir: &Path, wheel: &Wheel) -> Result<PathBuf, String> {
     println!("xtask: setup: downloading {}", wheel.requirement);
     let output = Command::new("python3")
         .args(["-m", "pip", "download", "--no-deps", "--only-binary=:all:"])
-        .args(["--platform", "manylinux_2_28_x86_64", "--python-version", "3.11"])
+        .args([
+            "--platform",
+            "manylinux_2_28_x86_64",
+            "--python-version",
+            "3.11",
+        ])
         .args(["--implementation", "cp", "--abi", "cp311", "--abi", "none"])
         .args(["--disable-pip-version-check", "--quiet", "--dest"])
         .arg(dir)
         .arg(wheel.requirement)
         .output()
-        .map_err(|e| format!("cannot run `python3 -m pip` ({e}); install Python 3 with pip. {OVERRIDE_HINT}"))?;
+        .map_err(|e| {
+            format!("cannot run `python3 -m pip` ({e}); install Python 3 with pip. {OVERRIDE_HINT}")
+        })?;
     if !output.status.success() {
         let stderr = String::from_utf8_lossy(&output.stderr);
         let why = if stderr.contains("No module named pip") {
@@ -128,7 +142,10 @@ fn fetch_wheel(dir: &Path, wheel: &Wheel) -> Result<PathBuf, String> {
         } else {
             format!("the package registry could not be reached or refused the request:\n{stderr}")
         };
-        return Err(format!("downloading {} failed: {why}\n{OVERRIDE_HINT}", wheel.requirement));
+        return Err(format!(
+            "downloading {} failed: {why}\n{OVERRIDE_HINT}",
+            wheel.requirement
+        ));
     }
     if !path.exists() {
         return Err(format!(

@@ -8,7 +8,9 @@ use libfuzzer_sys::fuzz_target;
 use policy_core::{Head, Policy, PolicyState, crc32};
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&mode, rest)) = data.split_first() else { return };
+    let Some((&mode, rest)) = data.split_first() else {
+        return;
+    };
     let mut sealed;
     let blob = if mode & 1 == 1 {
         sealed = rest.to_vec();

@@ -1,0 +1,171 @@
+//! `trainer compare`: the paper's Table I / Fig. 4 experiment. Every strategy learns its
+//! behaviours on the same seeds; the learnt heads are sequenced by the expert's phase logic
+//! (as in the paper, where the sequence is "controlled manually") and evaluated
+//! deterministically every `eval_every` training episodes.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use export::{Meta, Precision};
+use policy_core::arch::{Head, ModelKind};
+use serde::Serialize;
+use sim_harness::scenario::write_atomically;
+use sim_harness::{Object, Scene, Task};
+
+use crate::bc::{BcConfig, BcTrainer, Strategy};
+use crate::evaluate::{Sequencing, evaluate_blob};
+use crate::expert::{Expert, ExpertConfig};
+use crate::model::{Model, OBS_CLIP};
+use crate::plot::{Series, line_plot};
+
+/// One strategy × seed outcome.
+#[derive(Clone, Debug, Serialize)]
+pub struct CompareRow {
+    pub strategy: String,
+    pub seed: u64,
+    pub train_episodes: usize,
+    pub final_success: f64,
+    /// (training episodes, success) of the periodic evaluations.
+    pub curve: Vec<(usize, f64)>,
+}
+
+/// Runs every strategy on seeds `1..=seeds` and writes compare.csv, compare.md and
+/// plots/compare.svg under `out`.
+#[allow(clippy::too_many_arguments)]
+pub fn compare(
+    task: Task,
+    object: Object,
+    seeds: u64,
+    bc: &BcConfig,
+    eval_every: usize,
+    eval_episodes: usize,
+    final_episodes: usize,
+    threads: usize,
+    out: &Path,
+) -> Result<Vec<CompareRow>, String> {
+    std::fs::create_dir_all(out.join("plots")).map_err(|e| format!("{}: {e}", out.display()))?;
+    let scene = Scene::load(object).map_err(|e| e.to_string())?;
+    let expert = Expert::new(
+        object,
+        scene.initial().height_offset,
+        ExpertConfig::default(),
+    );
+    let mut rows = Vec::new();
+    for strategy in Strategy::ALL {
+        for seed in 1..=seeds {
+            let (kind, sequencing) = match strategy {
+                Strategy::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
+                _ => (ModelKind::Behaviours, Sequencing::Expert(expert)),
+            };
+            let blob = |model: &Model| -> Result<Vec<u8>, String> {
+                let meta = Meta::untrained(task.name(), object.name(), OBS_CLIP);
+                let checkpoint = model.checkpoint(kind, meta)?;
+                export::encode(&checkpoint, Precision::F32).map_err(|e| e.to_string())
+            };
+            let hook = |model: &Model, _head: Head| -> Result<f64, String> {
+                let b = blob(model)?;
+                Ok(evaluate_blob(
+                    &scene,
+                    task,
+                    &b,
+                    sequencing,
+                    seed,
+                    eval_episodes,
+                    0,
+                    threads,
+                )?
+                .success_rate)
+            };
+            let mut trainer = BcTrainer::new(&scene, task, strategy, bc.clone(), expert, seed)?;
+            trainer.train(eval_every, Some(&hook))?;
+            let b = blob(&trainer.model)?;
+            let final_success = evaluate_blob(
+                &scene,
+                task,
+                &b,
+                sequencing,
+                seed,
+                final_episodes,
+                0,
+                threads,
+            )?
+            .success_rate;
+            let mut curve: Vec<(usize, f64)> =
+                trainer.evaluations.iter().map(|e| (e.0, e.2)).collect();
+            curve.push((trainer.episodes_used, final_success));
+            eprintln!(
+                "compare: {} seed {seed}: {:.1} % after {} episodes",
+                strategy.name(),
+                100.0 * final_success,
+                trainer.episodes_used
+            );
+            rows.push(CompareRow {
+                strategy: strategy.name().into(),
+                seed,
+                train_episodes: trainer.episodes_used,
+                final_success,
+                curve,
+            });
+        }
+    }
+    write_outputs(&rows, task, object, out)?;
+    Ok(rows)
+}
+
+fn write_outputs(
+    rows: &[CompareRow],
+    task: Task,
+    object: Object,
+    out: &Path,
+) -> Result<(), String> {
+    let mut csv = String::from("strategy,seed,train_episodes,final_success\n");
+    for r in rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{:.4}",
+            r.strategy, r.seed, r.train_episodes, r.final_success
+        );
+    }
+    write_atomically(&out.join("compare.csv"), csv.as_bytes()).map_err(|e| e.to_string())?;
+    let mut table = String::from(
+        "| strategy | seeds | mean training episodes | mean final success | min | max |\n|---|---|---|---|---|---|\n",
+    );
+    let mut series = Vec::new();
+    for strategy in Strategy::ALL {
+        let mine: Vec<&CompareRow> = rows
+            .iter()
+            .filter(|r| r.strategy == strategy.name())
+            .collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let n = mine.len() as f64;
+        let episodes = mine.iter().map(|r| r.train_episodes as f64).sum::<f64>() / n;
+        let success: Vec<f64> = mine.iter().map(|r| r.final_success).collect();
+        let mean = success.iter().sum::<f64>() / n;
+        let min = success.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = success.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let _ = writeln!(
+            table,
+            "| {} | {} | {episodes:.0} | {:.1} % | {:.1} % | {:.1} % |",
+            strategy.name(),
+            mine.len(),
+            100.0 * mean,
+            100.0 * min,
+            100.0 * max
+        );
+        // The first seed's curve stands for the strategy in the plot.
+        series.push(Series {
+            name: strategy.name().into(),
+            points: mine[0].curve.iter().map(|(e, s)| (*e as f64, *s)).collect(),
+        });
+    }
+    write_atomically(&out.join("compare.md"), table.as_bytes()).map_err(|e| e.to_string())?;
+    let title = format!(
+        "{} / {}: BC strategies, expert-sequenced success",
+        task.name(),
+        object.name()
+    );
+    let svg = line_plot(&title, "training episodes", "success rate", &series);
+    write_atomically(&out.join("plots/compare.svg"), svg.as_bytes()).map_err(|e| e.to_string())
+}

@@ -1,0 +1,230 @@
+//! The trainer's learning machinery on small budgets, against the real simulator.
+
+use policy_core::Policy;
+use policy_core::arch::{Head, ModelKind, Part};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sim_harness::{Object, Scene, Task};
+use trainer::a3c::{self, A3cConfig};
+use trainer::bc::{BcConfig, BcTrainer, Strategy};
+use trainer::expert::{Expert, ExpertConfig};
+use trainer::model::{self, Model};
+
+fn scene_and_expert() -> (Scene, Expert) {
+    let scene = Scene::load(Object::Cube).expect("provisioned scene (run `cargo xtask setup`)");
+    let expert = Expert::new(
+        Object::Cube,
+        scene.initial().height_offset,
+        ExpertConfig::default(),
+    );
+    (scene, expert)
+}
+
+fn small_bc() -> BcConfig {
+    BcConfig {
+        stage_budget: 40,
+        window: 10,
+        threshold: 0.9,
+        warmup_episodes: 5,
+        ..BcConfig::default()
+    }
+}
+
+fn random_model(seed: u64) -> Model {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mean: Vec<f32> = (0..28).map(|_| rng.random_range(-0.5..0.5)).collect();
+    let std: Vec<f32> = (0..28).map(|_| rng.random_range(0.1..2.0)).collect();
+    Model::new(&mut rng, &mean, &std).expect("model")
+}
+
+fn vec_of(t: &candle_core::Tensor) -> Vec<f32> {
+    t.flatten_all()
+        .and_then(|t| t.to_vec1::<f32>())
+        .expect("tensor values")
+}
+
+#[test]
+fn candle_forward_matches_policy_core_f32_within_1e5() {
+    let model = random_model(3);
+    let meta = export::Meta::untrained("rotated", "cube", model::OBS_CLIP);
+    let checkpoint = model
+        .checkpoint(ModelKind::Deployed, meta)
+        .expect("checkpoint");
+    let blob = export::encode(&checkpoint, export::Precision::F32).expect("blob");
+    let policy = Policy::from_blob(&blob).expect("decode");
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut state = policy_core::PolicyState::new();
+    let (mut h, mut c) = Model::zero_state().expect("state");
+    let mut worst = 0.0f32;
+    for _ in 0..200 {
+        let x: [f32; 28] = std::array::from_fn(|_| rng.random_range(-2.0..2.0));
+        let xt = model::input_tensor(&x).expect("input");
+        let f = model.features(&xt).expect("features");
+        let pf = policy.features(&x).expect("policy features");
+        for (a, b) in vec_of(&f).iter().zip(pf) {
+            worst = worst.max((a - b).abs());
+        }
+        for head in [Head::Approach, Head::Grasp, Head::Retract] {
+            let (mean, log_std) = model.head(head, &f).expect("head");
+            let out = policy.head_action(head, &x, None).expect("policy head");
+            for (a, b) in vec_of(&mean).iter().zip(out.mean) {
+                worst = worst.max((a - b).abs());
+            }
+            for (a, b) in vec_of(&log_std).iter().zip(out.log_std) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        // Through the LSTM: the arbiter's probabilities after each step.
+        let (h2, c2) = model.lstm_step(&f, &h, &c).expect("lstm");
+        let (logits, _) = model.actor_critic(&h2).expect("actor");
+        let probs = vec_of(&candle_nn::ops::softmax(&logits, 1).expect("softmax"));
+        let out = policy.step(&mut state, &x).expect("step");
+        for (a, b) in probs.iter().zip(out.probabilities) {
+            worst = worst.max((a - b).abs());
+        }
+        h = h2;
+        c = c2;
+    }
+    assert!(worst < 1e-5, "largest difference {worst}");
+}
+
+#[test]
+fn behaviour_cloning_learns_approach_and_freezing_keeps_features_bit_identical() {
+    let (scene, expert) = scene_and_expert();
+    let mut bc = BcTrainer::new(
+        &scene,
+        Task::Rotated,
+        Strategy::SeparateFreeze,
+        small_bc(),
+        expert,
+        5,
+    )
+    .expect("bc");
+    bc.train_stage(Head::Approach, 0, None).expect("approach");
+    let log = &bc.log;
+    let first: f32 = log.iter().take(3).map(|l| l.loss).sum::<f32>() / 3.0;
+    let last: f32 = log.iter().rev().take(3).map(|l| l.loss).sum::<f32>() / 3.0;
+    assert!(
+        last < 0.5 * first,
+        "BC loss did not fall: {first} -> {last}"
+    );
+    let approach = &bc.stages[0];
+    assert!(
+        approach.rolling_success >= 0.9,
+        "approach reached only {}",
+        approach.rolling_success
+    );
+    let before = bc.model.snapshot(Part::Features).expect("snapshot");
+    let head_before = bc
+        .model
+        .snapshot(Part::Head(Head::Grasp))
+        .expect("snapshot");
+    bc.train_stage(Head::Grasp, 0, None).expect("grasp");
+    assert_eq!(
+        before,
+        bc.model.snapshot(Part::Features).expect("snapshot"),
+        "frozen features changed"
+    );
+    assert_ne!(
+        head_before,
+        bc.model
+            .snapshot(Part::Head(Head::Grasp))
+            .expect("snapshot"),
+        "grasp head did not train"
+    );
+}
+
+#[test]
+fn without_freezing_later_stages_update_the_features() {
+    let (scene, expert) = scene_and_expert();
+    let config = BcConfig {
+        stage_budget: 8,
+        ..small_bc()
+    };
+    let mut bc =
+        BcTrainer::new(&scene, Task::Rotated, Strategy::Separate, config, expert, 5).expect("bc");
+    bc.train_stage(Head::Approach, 0, None).expect("approach");
+    let before = bc.model.snapshot(Part::Features).expect("snapshot");
+    bc.train_stage(Head::Grasp, 0, None).expect("grasp");
+    assert_ne!(before, bc.model.snapshot(Part::Features).expect("snapshot"));
+}
+
+#[test]
+fn same_seed_with_one_thread_gives_identical_weights() {
+    let (scene, expert) = scene_and_expert();
+    let run = || {
+        let config = BcConfig {
+            stage_budget: 6,
+            ..small_bc()
+        };
+        let mut bc = BcTrainer::new(
+            &scene,
+            Task::Rotated,
+            Strategy::SeparateFreeze,
+            config,
+            expert,
+            11,
+        )
+        .expect("bc");
+        bc.train(0, None).expect("train");
+        let a3c_config = A3cConfig {
+            budget: 4,
+            ..A3cConfig::default()
+        };
+        a3c::train(
+            &scene,
+            Task::Rotated,
+            &expert,
+            &bc.model,
+            &a3c_config,
+            11,
+            bc.episodes_used,
+            1,
+            0,
+            None,
+        )
+        .expect("a3c");
+        [Part::Features, Part::Head(Head::Retract), Part::Arbiter]
+            .map(|p| bc.model.snapshot(p).expect("snapshot"))
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn every_a3c_worker_applies_updates_and_only_the_arbiter_changes() {
+    let (scene, expert) = scene_and_expert();
+    let model = random_model(4);
+    let features = model.snapshot(Part::Features).expect("snapshot");
+    let head = model.snapshot(Part::Head(Head::Grasp)).expect("snapshot");
+    let arbiter = model.snapshot(Part::Arbiter).expect("snapshot");
+    let config = A3cConfig {
+        budget: 8,
+        ..A3cConfig::default()
+    };
+    let result = a3c::train(
+        &scene,
+        Task::Rotated,
+        &expert,
+        &model,
+        &config,
+        2,
+        0,
+        2,
+        0,
+        None,
+    )
+    .expect("a3c");
+    assert_eq!(result.updates_per_worker.len(), 2);
+    assert!(
+        result.updates_per_worker.iter().all(|&u| u > 0),
+        "{:?}",
+        result.updates_per_worker
+    );
+    assert_eq!(result.updates_per_worker.iter().sum::<usize>(), 8);
+    assert_eq!(features, model.snapshot(Part::Features).expect("snapshot"));
+    assert_eq!(
+        head,
+        model.snapshot(Part::Head(Head::Grasp)).expect("snapshot")
+    );
+    assert_ne!(arbiter, model.snapshot(Part::Arbiter).expect("snapshot"));
+}
