@@ -68,33 +68,182 @@ fn cargo(root: &Path, args: &[&str]) -> Result<(), String> {
     }
 }
 
+/// The main job: train with defaults, export both blobs, check parity in-process and over
+/// the firmware-host link, sweep faults, and print one summary table.
 fn demo(root: &Path) -> Result<(), String> {
+    let started = std::time::Instant::now();
     let out = root.join("runs").join("demo");
     std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
-    let summary = out.join("expert.json");
-    let summary = summary.to_string_lossy();
+    let path = |name: &str| out.join(name).to_string_lossy().into_owned();
     cargo(
         root,
         &[
-            "run",
+            "build",
             "--release",
             "--quiet",
             "-p",
             "trainer",
-            "--",
-            "expert",
-            "--task",
-            "rotated",
-            "--object",
-            "cube",
-            "--episodes",
-            "100",
-            "--seed",
-            "1",
-            "--out",
-            &summary,
+            "-p",
+            "sim-harness",
+            "-p",
+            "firmware",
         ],
-    )
+    )?;
+    let bin = |name: &str| root.join("target").join("release").join(name);
+    run(&bin("trainer"), &["all", "--run-dir", &path("")], root)?;
+    let (int8, f32_blob) = (path("policy-int8.blob"), path("policy-f32.blob"));
+    let parity = |controller: &str, episodes: &str, file: &str| {
+        let args = [
+            "parity",
+            "--blob",
+            &int8,
+            "--reference",
+            &f32_blob,
+            "--episodes",
+            episodes,
+            "--seed",
+            "7",
+            "--controller",
+            controller,
+            "--out",
+            &path(file),
+        ];
+        run(&bin("sim-harness"), &args, root)
+    };
+    parity("inproc", "1000", "parity-inproc.json")?;
+    let exec = format!("exec:{} {int8}", bin("firmware-host").display());
+    parity(&exec, "200", "parity-link.json")?;
+    run(
+        &bin("sim-harness"),
+        &[
+            "faults",
+            "--blob",
+            &int8,
+            "--episodes",
+            "40",
+            "--seed",
+            "7",
+            "--out",
+            &path("faults"),
+            "--noise",
+            "0,0.01,0.02",
+            "--drop",
+            "0,0.05,0.2",
+            "--corrupt",
+            "0,0.05,0.2",
+            "--latency",
+            "0,1,3",
+        ],
+        root,
+    )?;
+    // Memory figures (state, scratch, stack, blob sizes) are measured by the footprint bench.
+    cargo(
+        root,
+        &[
+            "bench",
+            "--quiet",
+            "-p",
+            "policy-core",
+            "--bench",
+            "footprint",
+        ],
+    )?;
+    print_summary(&out, started.elapsed().as_secs_f64())
+}
+
+/// Runs a built binary in the workspace root, failing on a non-zero exit.
+fn run(program: &Path, args: &[&str], root: &Path) -> Result<(), String> {
+    println!("xtask: {} {}", program.display(), args.join(" "));
+    let status = Command::new(program)
+        .args(args)
+        .current_dir(root)
+        .status()
+        .map_err(|e| format!("cannot run {}: {e}", program.display()))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "`{} {}` failed with {status}",
+            program.display(),
+            args.join(" ")
+        ))
+    }
+}
+
+/// Reads one number out of a JSON document by a path of keys (no JSON library needed: the
+/// files are ours and flat enough).
+fn json_number(text: &str, key: &str) -> Option<f64> {
+    let at = text.find(&format!("\"{key}\""))?;
+    let rest = &text[at + key.len() + 2..];
+    let rest = rest.trim_start().strip_prefix(':')?.trim_start();
+    let end = rest
+        .find(|c: char| !(c.is_ascii_digit() || "+-.eE".contains(c)))
+        .unwrap_or(rest.len());
+    rest[..end].parse().ok()
+}
+
+fn print_summary(out: &Path, seconds: f64) -> Result<(), String> {
+    let read = |name: &str| {
+        std::fs::read_to_string(out.join(name))
+            .map_err(|e| format!("{}: {e}", out.join(name).display()))
+    };
+    let (summary, inproc, link) = (
+        read("summary.json")?,
+        read("parity-inproc.json")?,
+        read("parity-link.json")?,
+    );
+    let n =
+        |text: &str, key: &str| json_number(text, key).map_or("?".to_string(), |v| format!("{v}"));
+    let pct = |text: &str, key: &str| {
+        json_number(text, key).map_or("?".to_string(), |v| format!("{:.1} %", 100.0 * v))
+    };
+    println!();
+    println!("| subsume demo ({seconds:.0} s) | |");
+    println!("|---|---|");
+    println!(
+        "| training episodes (all stages) | {} |",
+        n(&summary, "train_episodes_total")
+    );
+    println!(
+        "| success, f32, {} eval episodes | {} |",
+        n(&summary, "eval_episodes"),
+        pct(&summary, "eval_success_rate")
+    );
+    println!(
+        "| success, int8 | {} |",
+        pct(&summary, "eval_success_rate_int8")
+    );
+    println!(
+        "| training wall clock / env time | {} s / {} s |",
+        n(&summary, "wall_clock_s"),
+        n(&summary, "env_time_s")
+    );
+    println!(
+        "| int8 blob / f32 blob | {} B / {} B |",
+        n(&summary, "blob_bytes_int8"),
+        n(&summary, "blob_bytes_f32")
+    );
+    println!(
+        "| parity in-process: success f32 / int8 | {} / {} |",
+        pct(&inproc, "reference_success"),
+        pct(&inproc, "candidate_success")
+    );
+    println!(
+        "| parity in-process: behaviour agreement | {} |",
+        pct(&inproc, "behaviour_agreement")
+    );
+    println!(
+        "| parity over firmware-host: success int8 | {} |",
+        pct(&link, "candidate_success")
+    );
+    println!(
+        "| parity over firmware-host: latency p50 / p99 | {} / {} µs |",
+        n(&link, "p50_us"),
+        n(&link, "p99_us")
+    );
+    println!();
+    println!("Run directory, plots and parity reports: {}", out.display());
+    Ok(())
 }
 
 fn test(root: &Path) -> Result<(), String> {
