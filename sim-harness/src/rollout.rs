@@ -34,6 +34,8 @@ pub struct EpisodeResult {
     pub first_success_step: Option<usize>,
     pub steps: usize,
     pub sim_fault: bool,
+    /// Seconds spent inside the simulator (reset and steps), excluding the controller.
+    pub env_time_s: f64,
 }
 
 /// Runs one full episode (until truncation) from `seed`.
@@ -42,15 +44,19 @@ pub fn run_episode(
     controller: &mut dyn Controller,
     seed: u64,
 ) -> Result<EpisodeResult, SimError> {
+    let timer = std::time::Instant::now();
     env.reseed(seed);
     let initial = env.sample_initial_conditions();
     let mut observation = env.reset_to(&initial)?;
+    let mut env_time_s = timer.elapsed().as_secs_f64();
     controller.reset();
     let mut first_success_step = None;
     loop {
         let action = controller.act(&observation.policy_input());
         let action = env.task().from_policy_action(&action.map(f64::from));
+        let timer = std::time::Instant::now();
         let step = env.step(&action)?;
+        env_time_s += timer.elapsed().as_secs_f64();
         if step.is_success && first_success_step.is_none() {
             first_success_step = Some(env.steps());
         }
@@ -62,6 +68,7 @@ pub fn run_episode(
                 first_success_step,
                 steps: env.steps(),
                 sim_fault: step.fault.is_some(),
+                env_time_s,
             });
         }
         observation = step.observation;

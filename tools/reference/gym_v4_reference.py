@@ -53,22 +53,23 @@ mujoco_utils.get_joint_qvel = get_joint_qvel
 
 
 def scripted_pick(obs, rng):
-    """A crude pick so the reference covers finger-block contact and lifting."""
+    """A pick-and-place script (the same phases as trainer/src/expert.rs) so the reference
+    covers finger-block contact, lifting and carrying, plus a little action noise."""
     o = obs["observation"]
-    rel = o[6:9]
+    rel, obj, width = o[6:9], o[3:6], o[9] + o[10]
     goal = obs["desired_goal"]
-    a = np.zeros(4)
-    if np.linalg.norm(rel[:2]) > 0.01 and o[9] + o[10] > 0.06:
-        a[:2] = rel[:2] * 10
-        a[2] = (rel[2] + 0.08) * 10
-        a[3] = 1.0
-    elif rel[2] < -0.005 and o[9] + o[10] > 0.06:
-        a[:3] = rel * 10
-        a[3] = 1.0
+    holding = np.linalg.norm(rel[:2]) < 0.02 and abs(rel[2]) < 0.03 and width < 0.058
+    aligned = np.linalg.norm(rel[:2]) < 0.012 and -rel[2] < 0.06
+    if holding and obj[2] > 0.455:
+        delta, grip = goal - obj, -1.0
+    elif holding:
+        delta, grip = np.array([rel[0], rel[1], 0.475 - obj[2]]), -1.0
+    elif aligned:
+        delta, grip = rel, (1.0 if -rel[2] > 0.008 else -1.0)
     else:
-        a[:3] = (goal - o[3:6]) * 10
-        a[3] = -1.0
-    return np.clip(a + rng.normal(0, 0.05, 4), -1.2, 1.2)
+        delta, grip = rel + np.array([0.0, 0.0, 0.04]), 1.0
+    a = np.append(np.clip(delta * 12.0, -1.0, 1.0), grip)
+    return a + rng.normal(0, 0.02, 4)
 
 
 def main(out_dir):

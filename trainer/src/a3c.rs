@@ -52,9 +52,12 @@ pub struct A3cConfig {
     pub grad_clip: f64,
     /// Episode budget of the choreographer stage.
     pub budget: usize,
-    /// Stop when success over the last `window` episodes reaches `threshold`.
+    /// Stop when the last `stop_evaluations` periodic deterministic evaluations all reach
+    /// `threshold` (or, when periodic evaluation is off, when the training success over the
+    /// last `window` episodes does).
     pub window: usize,
     pub threshold: f64,
+    pub stop_evaluations: usize,
     pub reward: Reward,
     pub schedule: Schedule,
     /// Reward for success at the end of the episode (both conditions).
@@ -77,6 +80,7 @@ impl Default for A3cConfig {
             budget: 1500,
             window: 100,
             threshold: 0.98,
+            stop_evaluations: 2,
             reward: Reward::Dense,
             schedule: Schedule::EveryStep,
             success_reward: 2.0,
@@ -282,7 +286,8 @@ fn worker_loop(
         recent.push(trajectory.success);
         let window = &recent[recent.len().saturating_sub(config.window)..];
         let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;
-        if window.len() == config.window && rolling >= config.threshold {
+        // Without periodic evaluations, stop on the (sampled) training success.
+        if shared.eval.is_none() && window.len() == config.window && rolling >= config.threshold {
             shared.stop.store(true, Ordering::SeqCst);
         }
         drop(recent);
@@ -292,11 +297,18 @@ fn worker_loop(
             .filter(|_| shared.eval_every > 0 && episode_number.is_multiple_of(shared.eval_every))
         {
             let success = eval(shared.model)?;
-            shared
+            let mut evaluations = shared
                 .evaluations
                 .lock()
-                .map_err(|_| "lock poisoned".to_string())?
-                .push((episode_number, success));
+                .map_err(|_| "lock poisoned".to_string())?;
+            evaluations.push((episode_number, success));
+            // With periodic evaluations, stop when the deterministic policy (what ships) has
+            // reached the threshold `stop_evaluations` times in a row.
+            let last = &evaluations[evaluations.len().saturating_sub(config.stop_evaluations)..];
+            if last.len() == config.stop_evaluations && last.iter().all(|e| e.1 >= config.threshold)
+            {
+                shared.stop.store(true, Ordering::SeqCst);
+            }
         }
         shared
             .log

@@ -75,6 +75,8 @@ pub struct EvalReport {
     pub success_rate: f64,
     pub ci95: [f64; 2],
     pub sim_faults: usize,
+    /// Simulator seconds, summed over threads.
+    pub env_time_s: f64,
 }
 
 impl EvalReport {
@@ -86,6 +88,7 @@ impl EvalReport {
             success_rate: if n == 0 { 0.0 } else { ok as f64 / n as f64 },
             ci95: wilson95(ok, n),
             sim_faults: results.iter().filter(|r| r.sim_fault).count(),
+            env_time_s: results.iter().map(|r| r.env_time_s).sum(),
         }
     }
 }

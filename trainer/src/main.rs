@@ -63,7 +63,7 @@ struct Train {
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     #[arg(long, default_value_t = 100)]
     eval_every: usize,
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 100)]
     periodic_eval_episodes: usize,
     #[arg(long, default_value_t = 1000)]
     eval_episodes: usize,

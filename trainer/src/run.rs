@@ -59,8 +59,11 @@ pub struct Summary {
     pub blob_bytes_f32: usize,
     pub blob_bytes_int8: usize,
     pub wall_clock_s: f64,
-    /// Simulator time of the training episodes, summed over worker threads.
+    /// Simulator time of every episode this run simulated (training and evaluation),
+    /// summed over threads; `env_time_s / wall_clock_s` is the environment's share.
     pub env_time_s: f64,
+    /// The training episodes' part of `env_time_s`.
+    pub train_env_time_s: f64,
     /// Wall-clock spent in periodic and final evaluations (included in wall_clock_s).
     pub eval_wall_s: f64,
 }
@@ -112,7 +115,8 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         scene.initial().height_offset,
         ExpertConfig::default(),
     );
-    let eval_time = std::sync::Mutex::new(0.0f64);
+    // (wall seconds, simulator thread-seconds) spent in evaluations.
+    let eval_time = std::sync::Mutex::new((0.0f64, 0.0f64));
     let timed_eval = |blob: &[u8],
                       sequencing: Sequencing,
                       episodes: usize,
@@ -129,8 +133,9 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
             0,
             threads,
         );
-        if let Ok(mut total) = eval_time.lock() {
-            *total += t.elapsed().as_secs_f64();
+        if let (Ok(mut total), Ok(report)) = (eval_time.lock(), &r) {
+            total.0 += t.elapsed().as_secs_f64();
+            total.1 += report.env_time_s;
         }
         r
     };
@@ -319,7 +324,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
 
     let total: usize =
         stages.approach + stages.grasp + stages.retract + stages.end_to_end + stages.choreographer;
-    let eval_wall_s = eval_time.lock().map(|t| *t).unwrap_or(0.0);
+    let (eval_wall_s, eval_env_time_s) = eval_time.lock().map(|t| *t).unwrap_or((0.0, 0.0));
     let summary = Summary {
         task: config.task.name().into(),
         object: config.object.name().into(),
@@ -338,7 +343,8 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         blob_bytes_f32: blob_f32.len(),
         blob_bytes_int8: blob_int8.len(),
         wall_clock_s: wall.elapsed().as_secs_f64(),
-        env_time_s,
+        env_time_s: env_time_s + eval_env_time_s,
+        train_env_time_s: env_time_s,
         eval_wall_s,
     };
     write_json(&out.join("summary.json"), &summary)?;

@@ -1,0 +1,101 @@
+//! The whole pipeline on a tiny budget: train → checkpoints → blobs → policy-core, with the
+//! run directory's files parsed back.
+
+use policy_core::Policy;
+use policy_core::arch::ModelKind;
+use sim_harness::{Object, Task};
+use trainer::a3c::{A3cConfig, Reward};
+use trainer::bc::{BcConfig, Strategy};
+use trainer::run::{RunConfig, run_all};
+
+#[test]
+fn trainer_all_writes_a_run_directory_that_loads_back() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let config = RunConfig {
+        task: Task::Rotated,
+        object: Object::Cube,
+        strategy: Strategy::SeparateFreeze,
+        reward: Reward::Dense,
+        seed: 3,
+        threads: 2,
+        bc: BcConfig {
+            stage_budget: 6,
+            warmup_episodes: 3,
+            window: 5,
+            ..BcConfig::default()
+        },
+        a3c: A3cConfig {
+            budget: 6,
+            ..A3cConfig::default()
+        },
+        eval_every: 5,
+        periodic_eval_episodes: 4,
+        final_eval_episodes: 10,
+        out: dir.path().to_path_buf(),
+    };
+    let summary = run_all(&config).expect("run");
+    let by_stage = &summary.train_episodes_by_stage;
+    assert_eq!(
+        summary.train_episodes_total,
+        by_stage.approach + by_stage.grasp + by_stage.retract + by_stage.choreographer
+    );
+    assert_eq!(by_stage.choreographer, 6);
+    assert_eq!(summary.eval_episodes, 10);
+
+    let text = std::fs::read_to_string(dir.path().join("summary.json")).expect("summary.json");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("summary parses");
+    for key in [
+        "task",
+        "object",
+        "strategy",
+        "reward",
+        "seed",
+        "threads",
+        "train_episodes_total",
+        "train_episodes_by_stage",
+        "eval_episodes",
+        "eval_success_rate",
+        "eval_ci95",
+        "wall_clock_s",
+        "env_time_s",
+    ] {
+        assert!(json.get(key).is_some(), "summary.json lacks {key}");
+    }
+    for stage in ["approach", "grasp", "retract", "choreographer"] {
+        assert!(
+            json["train_episodes_by_stage"].get(stage).is_some(),
+            "no {stage}"
+        );
+    }
+    assert_eq!(json["eval_ci95"].as_array().map(Vec::len), Some(2));
+
+    let checkpoint = export::Checkpoint::load(
+        &dir.path().join("checkpoints/policy.safetensors"),
+        &dir.path().join("checkpoints/policy.json"),
+    )
+    .expect("checkpoint loads");
+    assert_eq!(checkpoint.kind(), ModelKind::Deployed);
+    for (name, precision) in [("policy-f32.blob", "F32"), ("policy-int8.blob", "Int8")] {
+        let bytes = std::fs::read(dir.path().join(name)).expect("blob");
+        let policy = Policy::from_blob(&bytes).expect("blob decodes");
+        assert_eq!(policy.kind(), ModelKind::Deployed);
+        assert_eq!(format!("{:?}", policy.precision()), precision);
+        let mut state = policy_core::PolicyState::new();
+        let out = policy.step(&mut state, &[0.1; 28]).expect("step");
+        assert!(out.action.iter().all(|a| a.is_finite() && a.abs() <= 1.0));
+    }
+    // The f32 blob is the checkpoint, exactly.
+    let re_encoded = export::encode(&checkpoint, export::Precision::F32).expect("encode");
+    assert_eq!(
+        re_encoded,
+        std::fs::read(dir.path().join("policy-f32.blob")).expect("blob")
+    );
+
+    let metrics = std::fs::read_to_string(dir.path().join("metrics.csv")).expect("metrics.csv");
+    assert!(metrics.lines().count() > summary.train_episodes_total - config.bc.warmup_episodes);
+    assert!(metrics.lines().any(|l| l.starts_with("choreographer,")));
+    let svg = std::fs::read_to_string(dir.path().join("plots/success.svg")).expect("plot");
+    assert!(svg.contains("<polyline"));
+    let written_config = std::fs::read_to_string(dir.path().join("config.json")).expect("config");
+    assert!(written_config.contains("\"separate-freeze\""));
+}
