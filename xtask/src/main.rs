@@ -54,10 +54,16 @@ fn workspace_root() -> PathBuf {
 
 /// Runs `cargo` with the given arguments in the workspace root, failing on a non-zero exit.
 fn cargo(root: &Path, args: &[&str]) -> Result<(), String> {
+    cargo_env(root, args, &[])
+}
+
+/// As [`cargo`], with extra environment variables.
+fn cargo_env(root: &Path, args: &[&str], envs: &[(&str, &str)]) -> Result<(), String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
     println!("xtask: cargo {}", args.join(" "));
     let status = Command::new(&cargo)
         .args(args)
+        .envs(envs.iter().copied())
         .current_dir(root)
         .status()
         .map_err(|e| format!("cannot run {cargo}: {e}"))?;
@@ -213,10 +219,14 @@ fn print_summary(out: &Path, seconds: f64) -> Result<(), String> {
         "| success, int8 | {} |",
         pct(&summary, "eval_success_rate_int8")
     );
+    let secs = |text: &str, key: &str| {
+        json_number(text, key).map_or("?".to_string(), |v| format!("{v:.1}"))
+    };
     println!(
-        "| training wall clock / env time | {} s / {} s |",
-        n(&summary, "wall_clock_s"),
-        n(&summary, "env_time_s")
+        "| trainer wall clock / simulator thread-seconds (training part) | {} s / {} s ({} s) |",
+        secs(&summary, "wall_clock_s"),
+        secs(&summary, "env_time_s"),
+        secs(&summary, "train_env_time_s")
     );
     println!(
         "| int8 blob / f32 blob | {} B / {} B |",
@@ -233,7 +243,13 @@ fn print_summary(out: &Path, seconds: f64) -> Result<(), String> {
         pct(&inproc, "behaviour_agreement")
     );
     println!(
-        "| parity over firmware-host: success int8 | {} |",
+        "| parity in-process: success delta (passed) | {} pp ({}) |",
+        secs(&inproc, "success_delta_pp"),
+        inproc.contains("\"passed\": true")
+    );
+    println!(
+        "| parity over firmware-host: success f32 / int8 | {} / {} |",
+        pct(&link, "reference_success"),
         pct(&link, "candidate_success")
     );
     println!(
@@ -259,7 +275,51 @@ fn test(root: &Path) -> Result<(), String> {
             "warnings",
         ],
     )?;
-    cargo(root, &["test", "--workspace"])
+    cargo(root, &["test", "--workspace"])?;
+    // Builds that fail if policy-core's guarantees break: no reachable panic on the step
+    // path (no-panic, needs fat LTO), none in a whole no_std firmware image, and the
+    // footprint budgets (the bench exits non-zero when one is exceeded).
+    cargo_env(
+        root,
+        &[
+            "run",
+            "--quiet",
+            "-p",
+            "policy-core",
+            "--release",
+            "--features",
+            "check-no-panic",
+            "--example",
+            "no_panic",
+        ],
+        &[
+            ("CARGO_PROFILE_RELEASE_LTO", "fat"),
+            ("CARGO_PROFILE_RELEASE_CODEGEN_UNITS", "1"),
+        ],
+    )?;
+    cargo(
+        root,
+        &[
+            "build",
+            "--quiet",
+            "--release",
+            "--features",
+            "panic-never",
+            "--manifest-path",
+            "policy-core/examples/firmware/Cargo.toml",
+        ],
+    )?;
+    cargo(
+        root,
+        &[
+            "bench",
+            "--quiet",
+            "-p",
+            "policy-core",
+            "--bench",
+            "footprint",
+        ],
+    )
 }
 
 fn bench(root: &Path) -> Result<(), String> {
