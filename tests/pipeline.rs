@@ -31,6 +31,8 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
         eval_every: 5,
         periodic_eval_episodes: 4,
         final_eval_episodes: 10,
+        choreographer: true,
+        behaviours_from: None,
         out: dir.path().to_path_buf(),
     };
     let summary = run_all(&config).expect("run");

@@ -227,6 +227,46 @@ impl BcTrainer {
         Ok(trainer)
     }
 
+    /// A trainer whose behaviours were learnt by an earlier run (`trainer choreographer
+    /// --from`): the model comes from `checkpoint`, and `stages` records the earlier run's
+    /// episodes so budgets keep counting them.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_checkpoint(
+        scene: &Scene,
+        task: Task,
+        strategy: Strategy,
+        config: BcConfig,
+        expert: Expert,
+        seed: u64,
+        checkpoint: &export::Checkpoint,
+        stages: Vec<StageResult>,
+    ) -> Result<BcTrainer, String> {
+        let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)
+            .map_err(|e| e.to_string())?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut model = Model::new(&mut rng, &[0.0; 28], &[1.0; 28]).map_err(candle_err)?;
+        model.load_checkpoint(checkpoint).map_err(candle_err)?;
+        let episodes_used = stages.iter().map(|s| s.episodes).sum();
+        let learnt = strategy.stages().to_vec();
+        Ok(BcTrainer {
+            task,
+            strategy,
+            config,
+            expert,
+            model,
+            env,
+            rng,
+            seed,
+            data: Datasets::default(),
+            episodes_used,
+            env_time_s: 0.0,
+            log: Vec::new(),
+            stages,
+            learnt,
+            evaluations: Vec::new(),
+        })
+    }
+
     /// Seed of training episode `i` (even indices; evaluation uses odd ones).
     pub fn train_seed(seed: u64, i: usize) -> u64 {
         episode_seed(seed, 2 * i as u64)

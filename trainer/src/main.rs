@@ -76,6 +76,17 @@ struct Train {
 enum Command {
     /// Everything: behaviours, choreographer, export, final evaluation.
     All(Train),
+    /// Behaviour cloning only; exports the behaviours (sequenced by the expert's phase logic
+    /// when evaluated).
+    Behaviours(Train),
+    /// The choreographer on the behaviours of an earlier `trainer behaviours` run.
+    Choreographer {
+        #[command(flatten)]
+        train: Train,
+        /// Run directory holding checkpoints/behaviours.* and summary.json.
+        #[arg(long)]
+        from: PathBuf,
+    },
     /// Compare the five behaviour-cloning strategies of the paper's Table I on the same seeds.
     Compare {
         #[command(flatten)]
@@ -97,8 +108,17 @@ enum Command {
     Eval {
         #[command(flatten)]
         common: Common,
+        /// A policy blob (int8 or f32).
+        #[arg(
+            long,
+            conflicts_with = "checkpoint",
+            required_unless_present = "checkpoint"
+        )]
+        blob: Option<PathBuf>,
+        /// A float checkpoint (`*.safetensors`, with its `*.json` meta beside it); evaluated
+        /// through an f32 blob, which is exactly the checkpoint's weights.
         #[arg(long)]
-        blob: PathBuf,
+        checkpoint: Option<PathBuf>,
         #[arg(long, default_value_t = 1000)]
         episodes: usize,
         /// Who picks the active head: `arbiter` (deployed blobs), `expert` (the expert's
@@ -122,46 +142,54 @@ fn threads(requested: Option<usize>) -> usize {
     requested.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
+/// `trainer all`, `trainer behaviours` (no choreographer) and `trainer choreographer`
+/// (no behaviour cloning: the behaviours come `from` an earlier run).
+fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result<(), String> {
+    let threads = threads(train.common.threads);
+    let bc = BcConfig {
+        stage_budget: train.stage_budget,
+        ..BcConfig::default()
+    };
+    let gamma = train.gamma.unwrap_or(match train.reward {
+        Reward::Dense => 0.5,
+        Reward::Sparse => 0.99,
+    });
+    let a3c = A3cConfig {
+        gamma,
+        budget: train.choreographer_budget,
+        reward: train.reward,
+        schedule: train.schedule,
+        ..A3cConfig::default()
+    };
+    let config = RunConfig {
+        task: train.common.task,
+        object: train.common.object,
+        strategy: train.strategy,
+        reward: train.reward,
+        seed: train.common.seed,
+        threads,
+        bc,
+        a3c,
+        eval_every: train.eval_every,
+        periodic_eval_episodes: train.periodic_eval_episodes,
+        final_eval_episodes: train.eval_episodes,
+        choreographer,
+        behaviours_from: from,
+        out: train.run_dir.clone(),
+    };
+    let summary = run_all(&config)?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?
+    );
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::All(train) => {
-            let threads = threads(train.common.threads);
-            let bc = BcConfig {
-                stage_budget: train.stage_budget,
-                ..BcConfig::default()
-            };
-            let gamma = train.gamma.unwrap_or(match train.reward {
-                Reward::Dense => 0.5,
-                Reward::Sparse => 0.99,
-            });
-            let a3c = A3cConfig {
-                gamma,
-                budget: train.choreographer_budget,
-                reward: train.reward,
-                schedule: train.schedule,
-                ..A3cConfig::default()
-            };
-            let config = RunConfig {
-                task: train.common.task,
-                object: train.common.object,
-                strategy: train.strategy,
-                reward: train.reward,
-                seed: train.common.seed,
-                threads,
-                bc,
-                a3c,
-                eval_every: train.eval_every,
-                periodic_eval_episodes: train.periodic_eval_episodes,
-                final_eval_episodes: train.eval_episodes,
-                out: train.run_dir.clone(),
-            };
-            let summary = run_all(&config)?;
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?
-            );
-            Ok(())
-        }
+        Command::All(train) => train_run(train, true, None),
+        Command::Behaviours(train) => train_run(train, false, None),
+        Command::Choreographer { train, from } => train_run(train, true, Some(from)),
         Command::Compare {
             common,
             seeds,
@@ -199,10 +227,25 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Eval {
             common,
             blob,
+            checkpoint,
             episodes,
             sequencing,
         } => {
-            let bytes = std::fs::read(&blob).map_err(|e| format!("{}: {e}", blob.display()))?;
+            let (bytes, blob) = match (blob, checkpoint) {
+                (Some(blob), _) => (
+                    std::fs::read(&blob).map_err(|e| format!("{}: {e}", blob.display()))?,
+                    blob,
+                ),
+                (None, Some(weights)) => {
+                    let meta = weights.with_extension("json");
+                    let checkpoint =
+                        export::Checkpoint::load(&weights, &meta).map_err(|e| e.to_string())?;
+                    let bytes = export::encode(&checkpoint, export::Precision::F32)
+                        .map_err(|e| e.to_string())?;
+                    (bytes, weights)
+                }
+                (None, None) => return Err("give --blob or --checkpoint".into()),
+            };
             let policy = policy_core::Policy::from_blob(&bytes)
                 .map_err(|e| format!("{} is not a valid policy blob: {e:?}", blob.display()))?;
             let scene = sim_harness::Scene::load(common.object).map_err(|e| e.to_string())?;

@@ -13,7 +13,7 @@ use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Scene, Task};
 
 use crate::a3c::{self, A3cConfig, Reward};
-use crate::bc::{BcConfig, BcTrainer, Strategy};
+use crate::bc::{BcConfig, BcTrainer, StageResult, Strategy};
 use crate::evaluate::{EvalReport, Sequencing, evaluate_blob};
 use crate::expert::{Expert, ExpertConfig};
 use crate::model::{Model, OBS_CLIP};
@@ -34,8 +34,46 @@ pub struct RunConfig {
     pub eval_every: usize,
     pub periodic_eval_episodes: usize,
     pub final_eval_episodes: usize,
+    /// Train the choreographer after the behaviours (`trainer all`); without it the run
+    /// stops after behaviour cloning and exports the behaviours (`trainer behaviours`).
+    pub choreographer: bool,
+    /// Start from the behaviours of this earlier run directory instead of cloning them
+    /// (`trainer choreographer --from DIR`).
+    pub behaviours_from: Option<PathBuf>,
     #[serde(skip)]
     pub out: PathBuf,
+}
+
+/// The behaviours checkpoint and per-stage episode counts of an earlier run directory.
+fn earlier_behaviours(dir: &Path) -> Result<(Checkpoint, Vec<StageResult>), String> {
+    let checkpoint = Checkpoint::load(
+        &dir.join("checkpoints/behaviours.safetensors"),
+        &dir.join("checkpoints/behaviours.json"),
+    )
+    .map_err(|e| format!("{}: no behaviours checkpoint: {e}", dir.display()))?;
+    let summary_path = dir.join("summary.json");
+    let text = std::fs::read_to_string(&summary_path)
+        .map_err(|e| format!("{}: {e}", summary_path.display()))?;
+    let summary: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", summary_path.display()))?;
+    let mut stages = Vec::new();
+    for head in ["approach", "grasp", "retract"] {
+        let episodes = summary["train_episodes_by_stage"][head]
+            .as_u64()
+            .ok_or_else(|| {
+                format!(
+                    "{}: train_episodes_by_stage.{head} missing",
+                    summary_path.display()
+                )
+            })?;
+        stages.push(StageResult {
+            head,
+            episodes: episodes as usize,
+            rolling_success: 0.0,
+            saturated: true,
+        });
+    }
+    Ok((checkpoint, stages))
 }
 
 /// summary.json (field names fixed by the trainer issue).
@@ -140,14 +178,30 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         r
     };
 
-    let mut bc = BcTrainer::new(
-        &scene,
-        config.task,
-        config.strategy,
-        config.bc.clone(),
-        expert,
-        config.seed,
-    )?;
+    let earlier = match &config.behaviours_from {
+        Some(dir) => Some(earlier_behaviours(dir)?),
+        None => None,
+    };
+    let mut bc = match &earlier {
+        Some((checkpoint, stages)) => BcTrainer::from_checkpoint(
+            &scene,
+            config.task,
+            config.strategy,
+            config.bc.clone(),
+            expert,
+            config.seed,
+            checkpoint,
+            stages.clone(),
+        )?,
+        None => BcTrainer::new(
+            &scene,
+            config.task,
+            config.strategy,
+            config.bc.clone(),
+            expert,
+            config.seed,
+        )?,
+    };
     let bc_eval = |model: &Model, head: Head| -> Result<f64, String> {
         let (kind, sequencing) = match head {
             Head::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
@@ -162,7 +216,9 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         )?
         .success_rate)
     };
-    bc.train(config.eval_every, Some(&bc_eval))?;
+    if earlier.is_none() {
+        bc.train(config.eval_every, Some(&bc_eval))?;
+    }
 
     let mut stages = StageEpisodes::default();
     for s in &bc.stages {
@@ -224,59 +280,67 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
             config.periodic_eval_episodes.max(100),
             config.threads,
         )?;
-        let choreo_eval = |model: &Model| -> Result<f64, String> {
-            let (_, blob) = blob_of(model, ModelKind::Deployed, config, Precision::F32)?;
-            Ok(
-                timed_eval(&blob, Sequencing::Arbiter, config.periodic_eval_episodes, 1)?
-                    .success_rate,
+        if !config.choreographer {
+            (
+                ModelKind::Behaviours,
+                Sequencing::Expert(expert),
+                Some(composed.success_rate),
             )
-        };
-        let mut a3c_config = config.a3c.clone();
-        a3c_config.reward = config.reward;
-        let choreo = a3c::train(
-            &scene,
-            config.task,
-            &expert,
-            &bc.model,
-            &a3c_config,
-            config.seed,
-            bc.episodes_used,
-            config.threads,
-            config.eval_every,
-            Some(&choreo_eval),
-        )?;
-        stages.choreographer = choreo.episodes;
-        env_time_s += choreo.env_time_s;
-        for l in &choreo.log {
-            let eval = choreo
-                .evaluations
-                .iter()
-                .find(|e| e.0 == l.episode)
-                .map(|e| e.1.to_string())
-                .unwrap_or_default();
-            let _ = writeln!(
-                metrics,
-                "choreographer,{},{},{:.4},{:.6},{eval},{:.3}",
-                l.episode,
-                u8::from(l.success),
-                l.rolling_success,
-                l.loss,
-                l.admissible_share
-            );
+        } else {
+            let choreo_eval = |model: &Model| -> Result<f64, String> {
+                let (_, blob) = blob_of(model, ModelKind::Deployed, config, Precision::F32)?;
+                Ok(
+                    timed_eval(&blob, Sequencing::Arbiter, config.periodic_eval_episodes, 1)?
+                        .success_rate,
+                )
+            };
+            let mut a3c_config = config.a3c.clone();
+            a3c_config.reward = config.reward;
+            let choreo = a3c::train(
+                &scene,
+                config.task,
+                &expert,
+                &bc.model,
+                &a3c_config,
+                config.seed,
+                bc.episodes_used,
+                config.threads,
+                config.eval_every,
+                Some(&choreo_eval),
+            )?;
+            stages.choreographer = choreo.episodes;
+            env_time_s += choreo.env_time_s;
+            for l in &choreo.log {
+                let eval = choreo
+                    .evaluations
+                    .iter()
+                    .find(|e| e.0 == l.episode)
+                    .map(|e| e.1.to_string())
+                    .unwrap_or_default();
+                let _ = writeln!(
+                    metrics,
+                    "choreographer,{},{},{:.4},{:.6},{eval},{:.3}",
+                    l.episode,
+                    u8::from(l.success),
+                    l.rolling_success,
+                    l.loss,
+                    l.admissible_share
+                );
+            }
+            plot_series.push(Series {
+                name: "choreographer (rolling)".into(),
+                points: choreo
+                    .log
+                    .iter()
+                    .map(|l| (l.episode as f64, l.rolling_success))
+                    .collect(),
+            });
+            (
+                ModelKind::Deployed,
+                Sequencing::Arbiter,
+                Some(composed.success_rate),
+            )
         }
-        plot_series.push(Series {
-            name: "choreographer (rolling)".into(),
-            points: choreo
-                .log
-                .iter()
-                .map(|l| (l.episode as f64, l.rolling_success))
-                .collect(),
-        });
-        (
-            ModelKind::Deployed,
-            Sequencing::Arbiter,
-            Some(composed.success_rate),
-        )
     };
     let mut eval_points: Vec<(f64, f64)> =
         bc.evaluations.iter().map(|e| (e.0 as f64, e.2)).collect();
