@@ -154,6 +154,7 @@ struct Shared<'a> {
     log: Mutex<Vec<ChoreoLog>>,
     recent: Mutex<Vec<bool>>,
     evaluations: Mutex<Vec<(usize, f64)>>,
+    bar: indicatif::ProgressBar,
     eval_every: usize,
     eval: Option<EvalHook<'a>>,
 }
@@ -186,6 +187,7 @@ pub fn train(
         log: Mutex::new(Vec::new()),
         recent: Mutex::new(Vec::new()),
         evaluations: Mutex::new(Vec::new()),
+        bar: crate::progress::stage_bar("choreographer", config.budget),
         eval_every,
         eval,
     };
@@ -223,6 +225,7 @@ pub fn train(
         updates_per_worker.push(updates);
         env_time_s += env_time;
     }
+    shared.bar.abandon();
     let mut log = shared
         .log
         .into_inner()
@@ -291,6 +294,7 @@ fn worker_loop(
             shared.stop.store(true, Ordering::SeqCst);
         }
         drop(recent);
+        crate::progress::tick(&shared.bar, rolling);
         let episode_number = first_episode + index + 1;
         if let Some(eval) = shared
             .eval

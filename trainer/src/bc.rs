@@ -299,6 +299,7 @@ impl BcTrainer {
         };
         let mut opt = AdamW::new(vars, params).map_err(candle_err)?;
         let mut recent: Vec<bool> = Vec::new();
+        let bar = crate::progress::stage_bar(head.name(), self.config.stage_budget);
         let start = self.episodes_used;
         let mut saturated = false;
         let warmup_in_stage = if head == self.strategy.stages()[0] {
@@ -319,6 +320,7 @@ impl BcTrainer {
                 rolling_success: rolling,
                 loss,
             });
+            crate::progress::tick(&bar, rolling);
             if let Some(eval) =
                 eval.filter(|_| eval_every > 0 && self.episodes_used.is_multiple_of(eval_every))
             {
@@ -332,6 +334,7 @@ impl BcTrainer {
             }
         }
         let rolling = self.log.last().map_or(0.0, |l| l.rolling_success);
+        bar.abandon();
         self.stages.push(StageResult {
             head: head.name(),
             episodes: self.episodes_used - start + warmup_in_stage,

@@ -9,5 +9,6 @@ pub mod expert;
 pub mod expert_eval;
 pub mod model;
 pub mod plot;
+pub mod progress;
 pub mod run;
 pub mod stats;
