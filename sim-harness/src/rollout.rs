@@ -23,8 +23,8 @@ impl<F: FnMut(&[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN]> Controller 
     }
 }
 
-/// What one episode did.
-#[derive(Clone, Debug, PartialEq)]
+/// What one episode did. Equality compares outcomes only, not `env_time_s` (a timing).
+#[derive(Clone, Debug)]
 pub struct EpisodeResult {
     pub seed: u64,
     pub initial: InitialConditions,
@@ -36,6 +36,17 @@ pub struct EpisodeResult {
     pub sim_fault: bool,
     /// Seconds spent inside the simulator (reset and steps), excluding the controller.
     pub env_time_s: f64,
+}
+
+impl PartialEq for EpisodeResult {
+    fn eq(&self, other: &Self) -> bool {
+        self.seed == other.seed
+            && self.initial == other.initial
+            && self.success == other.success
+            && self.first_success_step == other.first_success_step
+            && self.steps == other.steps
+            && self.sim_fault == other.sim_fault
+    }
 }
 
 /// Runs one full episode (until truncation) from `seed`.
