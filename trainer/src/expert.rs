@@ -116,8 +116,14 @@ impl Expert {
     }
 
     /// The block is held and lifted clear of the table.
+    ///
+    /// Also true while a held block is lowered onto a goal on the table (within 3 cm of it
+    /// horizontally): otherwise placing it would hand control back to grasp, which lifts.
     pub fn lifted(&self, input: &Input) -> bool {
-        self.holding(input) && View(input).object()[2] > self.rest_height + self.config.lift
+        let v = View(input);
+        let (o, g) = (v.object(), v.goal());
+        let over_goal = ((o[0] - g[0]).powi(2) + (o[1] - g[1]).powi(2)).sqrt() < 0.03;
+        self.holding(input) && (o[2] > self.rest_height + self.config.lift || over_goal)
     }
 
     /// The gripper is above the block, aligned in xy and yaw, and low enough to descend.
@@ -185,8 +191,13 @@ impl Expert {
                 }
             }
             Behaviour::Retract => {
+                // Carry at least at lift height until over the goal, then descend to it,
+                // so the block never drops out of `lifted` on its way (see there).
                 let (o, g) = (v.object(), v.goal());
-                ([g[0] - o[0], g[1] - o[1], g[2] - o[2]], -1.0)
+                let over_goal = ((o[0] - g[0]).powi(2) + (o[1] - g[1]).powi(2)).sqrt() < 0.03;
+                let carry = self.rest_height + c.lift + 0.015;
+                let z = if over_goal { g[2] } else { g[2].max(carry) };
+                ([g[0] - o[0], g[1] - o[1], z - o[2]], -1.0)
             }
         };
         let p = |e: f32| (e * c.gain).clamp(-1.0, 1.0);

@@ -8,7 +8,7 @@ use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward, Schedule};
 use trainer::bc::{BcConfig, Strategy};
-use trainer::expert_eval::evaluate_expert;
+use trainer::expert_eval::{ExpertReport, evaluate_expert};
 use trainer::run::{RunConfig, run_all};
 
 #[derive(Parser)]
@@ -185,6 +185,37 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
     Ok(())
 }
 
+/// Prints an evaluation (success, interval, faults, success by misalignment bin) and
+/// writes it as JSON to `out` when given.
+fn print_report(
+    label: &str,
+    report: &ExpertReport,
+    out: Option<&std::path::Path>,
+) -> Result<(), String> {
+    println!(
+        "{label}: {:.1} % success over {} episodes (95 % CI {:.1}–{:.1} %), {} sim faults",
+        100.0 * report.success_rate,
+        report.episodes,
+        100.0 * report.ci95[0],
+        100.0 * report.ci95[1],
+        report.sim_faults
+    );
+    for bin in &report.by_yaw_bin {
+        println!(
+            "  misalignment {:>4.1}–{:>4.1}°: {:>5.1} % of {}",
+            bin.misalignment_deg[0],
+            bin.misalignment_deg[1],
+            100.0 * bin.success_rate,
+            bin.episodes
+        );
+    }
+    if let Some(path) = out {
+        let json = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
+        write_atomically(path, format!("{json}\n").as_bytes()).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::All(train) => train_run(train, true, None),
@@ -279,29 +310,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 threads(common.threads),
             )?;
             let report = trainer::expert_eval::report(common.task, common.object, true, &results);
-            println!(
-                "{}: {:.1} % success over {} episodes (95 % CI {:.1}–{:.1} %), {} sim faults",
-                blob.display(),
-                100.0 * report.success_rate,
-                report.episodes,
-                100.0 * report.ci95[0],
-                100.0 * report.ci95[1],
-                report.sim_faults
-            );
-            for bin in &report.by_yaw_bin {
-                println!(
-                    "  misalignment {:>4.1}–{:>4.1}°: {:>5.1} % of {}",
-                    bin.misalignment_deg[0],
-                    bin.misalignment_deg[1],
-                    100.0 * bin.success_rate,
-                    bin.episodes
-                );
-            }
-            if let Some(path) = common.out {
-                let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
-                write_atomically(&path, format!("{json}\n").as_bytes())
-                    .map_err(|e| e.to_string())?;
-            }
+            print_report(&blob.display().to_string(), &report, common.out.as_deref())?;
             Ok(())
         }
         Command::Expert {
@@ -318,32 +327,13 @@ fn run(cli: Cli) -> Result<(), String> {
                 !no_yaw,
             )
             .map_err(|e| e.to_string())?;
-            let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
-            println!(
-                "expert on {}/{} (yaw alignment {}): {:.1} % success over {} episodes \
-                 (95 % CI {:.1}–{:.1} %), {} sim faults",
+            let label = format!(
+                "expert on {}/{} (yaw alignment {})",
                 report.task,
                 report.object,
-                if report.yaw_alignment { "on" } else { "off" },
-                100.0 * report.success_rate,
-                report.episodes,
-                100.0 * report.ci95[0],
-                100.0 * report.ci95[1],
-                report.sim_faults
+                if report.yaw_alignment { "on" } else { "off" }
             );
-            for bin in &report.by_yaw_bin {
-                println!(
-                    "  misalignment {:>4.1}–{:>4.1}°: {:>5.1} % of {}",
-                    bin.misalignment_deg[0],
-                    bin.misalignment_deg[1],
-                    100.0 * bin.success_rate,
-                    bin.episodes
-                );
-            }
-            if let Some(path) = common.out {
-                write_atomically(&path, format!("{json}\n").as_bytes())
-                    .map_err(|e| e.to_string())?;
-            }
+            print_report(&label, &report, common.out.as_deref())?;
             Ok(())
         }
     }

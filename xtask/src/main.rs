@@ -142,18 +142,7 @@ fn demo(root: &Path) -> Result<(), String> {
         ],
         root,
     )?;
-    // Memory figures (state, scratch, stack, blob sizes) are measured by the footprint bench.
-    cargo(
-        root,
-        &[
-            "bench",
-            "--quiet",
-            "-p",
-            "policy-core",
-            "--bench",
-            "footprint",
-        ],
-    )?;
+    footprint(root)?;
     print_summary(&out, started.elapsed().as_secs_f64())
 }
 
@@ -309,6 +298,12 @@ fn test(root: &Path) -> Result<(), String> {
             "policy-core/examples/firmware/Cargo.toml",
         ],
     )?;
+    footprint(root)
+}
+
+/// policy-core's footprint bench: measures state, stack and blob sizes, and exits
+/// non-zero when a budget is exceeded.
+fn footprint(root: &Path) -> Result<(), String> {
     cargo(
         root,
         &[
