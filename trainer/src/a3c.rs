@@ -300,6 +300,12 @@ fn worker_loop(
             .eval
             .filter(|_| shared.eval_every > 0 && episode_number.is_multiple_of(shared.eval_every))
         {
+            // Holding the optimiser keeps other workers from updating the weights while
+            // they are evaluated, so a stop leaves exactly the evaluated policy.
+            let optimiser = shared
+                .optimiser
+                .lock()
+                .map_err(|_| "optimiser lock poisoned".to_string())?;
             let success = eval(shared.model)?;
             let mut evaluations = shared
                 .evaluations
@@ -313,6 +319,7 @@ fn worker_loop(
             {
                 shared.stop.store(true, Ordering::SeqCst);
             }
+            drop(optimiser);
         }
         shared
             .log
@@ -523,12 +530,17 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
             ))
         };
         let (loss, grads, h_end, c_end) = step(&h, &c).map_err(err)?;
-        shared
+        let mut optimiser = shared
             .optimiser
             .lock()
-            .map_err(|_| "optimiser lock poisoned".to_string())?
-            .step(&grads)
-            .map_err(err)?;
+            .map_err(|_| "optimiser lock poisoned".to_string())?;
+        // Once a stop is decided the weights are the evaluated ones; late updates from
+        // episodes still in flight are dropped.
+        if shared.stop.load(Ordering::SeqCst) {
+            return Ok(total);
+        }
+        optimiser.step(&grads).map_err(err)?;
+        drop(optimiser);
         total += loss;
         h = h_end;
         c = c_end;
