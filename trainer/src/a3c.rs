@@ -79,7 +79,7 @@ impl Default for A3cConfig {
             grad_clip: 1.0,
             budget: 1500,
             window: 100,
-            threshold: 0.98,
+            threshold: 0.99,
             stop_evaluations: 2,
             reward: Reward::Dense,
             schedule: Schedule::EveryStep,
@@ -154,6 +154,8 @@ struct Shared<'a> {
     log: Mutex<Vec<ChoreoLog>>,
     recent: Mutex<Vec<bool>>,
     evaluations: Mutex<Vec<(usize, f64)>>,
+    /// The best periodic evaluation so far and a copy of the arbiter it evaluated.
+    best: Mutex<Option<(f64, Vec<Tensor>)>>,
     bar: indicatif::ProgressBar,
     eval_every: usize,
     eval: Option<EvalHook<'a>>,
@@ -187,6 +189,7 @@ pub fn train(
         log: Mutex::new(Vec::new()),
         recent: Mutex::new(Vec::new()),
         evaluations: Mutex::new(Vec::new()),
+        best: Mutex::new(None),
         bar: crate::progress::stage_bar("choreographer", config.budget),
         eval_every,
         eval,
@@ -226,6 +229,16 @@ pub fn train(
         env_time_s += env_time;
     }
     shared.bar.abandon();
+    // A3C can lose a good policy late in training: ship the best evaluated arbiter.
+    if let Some((_, copies)) = shared
+        .best
+        .into_inner()
+        .map_err(|_| "lock poisoned".to_string())?
+    {
+        for (var, copy) in model.part_vars(Part::Arbiter).iter().zip(&copies) {
+            var.set(copy).map_err(err)?;
+        }
+    }
     let mut log = shared
         .log
         .into_inner()
@@ -307,6 +320,21 @@ fn worker_loop(
                 .lock()
                 .map_err(|_| "optimiser lock poisoned".to_string())?;
             let success = eval(shared.model)?;
+            let mut best = shared
+                .best
+                .lock()
+                .map_err(|_| "lock poisoned".to_string())?;
+            if best.as_ref().is_none_or(|(b, _)| success > *b) {
+                let copies = shared
+                    .model
+                    .part_vars(Part::Arbiter)
+                    .iter()
+                    .map(|v| v.as_tensor().copy())
+                    .collect::<candle_core::Result<Vec<_>>>()
+                    .map_err(err)?;
+                *best = Some((success, copies));
+            }
+            drop(best);
             let mut evaluations = shared
                 .evaluations
                 .lock()
