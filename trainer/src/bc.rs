@@ -178,6 +178,39 @@ fn candle_err(e: candle_core::Error) -> String {
 }
 
 impl BcTrainer {
+    /// A trainer around `model` with empty datasets and logs.
+    #[allow(clippy::too_many_arguments)]
+    fn with_model(
+        scene: &Scene,
+        task: Task,
+        strategy: Strategy,
+        config: BcConfig,
+        expert: Expert,
+        seed: u64,
+        model: Model,
+        rng: ChaCha8Rng,
+    ) -> Result<BcTrainer, String> {
+        let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)
+            .map_err(|e| e.to_string())?;
+        Ok(BcTrainer {
+            task,
+            strategy,
+            config,
+            expert,
+            model,
+            env,
+            rng,
+            seed,
+            data: Datasets::default(),
+            episodes_used: 0,
+            env_time_s: 0.0,
+            log: Vec::new(),
+            stages: Vec::new(),
+            learnt: Vec::new(),
+            evaluations: Vec::new(),
+        })
+    }
+
     /// Runs the warm-up expert episodes and initialises the model.
     pub fn new(
         scene: &Scene,
@@ -187,30 +220,21 @@ impl BcTrainer {
         expert: Expert,
         seed: u64,
     ) -> Result<BcTrainer, String> {
-        let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)
-            .map_err(|e| e.to_string())?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         // The model is re-created after warm-up with the measured normaliser; the draw
         // order stays fixed so the run is reproducible.
         let placeholder = Model::new(&mut ChaCha8Rng::seed_from_u64(seed), &[0.0; 28], &[1.0; 28])
             .map_err(candle_err)?;
-        let mut trainer = BcTrainer {
+        let mut trainer = BcTrainer::with_model(
+            scene,
             task,
             strategy,
             config,
             expert,
-            model: placeholder,
-            env,
-            rng: ChaCha8Rng::seed_from_u64(0),
             seed,
-            data: Datasets::default(),
-            episodes_used: 0,
-            env_time_s: 0.0,
-            log: Vec::new(),
-            stages: Vec::new(),
-            learnt: Vec::new(),
-            evaluations: Vec::new(),
-        };
+            placeholder,
+            ChaCha8Rng::seed_from_u64(0),
+        )?;
         for _ in 0..trainer.config.warmup_episodes {
             trainer.episode(None)?;
         }
@@ -241,30 +265,15 @@ impl BcTrainer {
         checkpoint: &export::Checkpoint,
         stages: Vec<StageResult>,
     ) -> Result<BcTrainer, String> {
-        let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)
-            .map_err(|e| e.to_string())?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut model = Model::new(&mut rng, &[0.0; 28], &[1.0; 28]).map_err(candle_err)?;
         model.load_checkpoint(checkpoint).map_err(candle_err)?;
-        let episodes_used = stages.iter().map(|s| s.episodes).sum();
-        let learnt = strategy.stages().to_vec();
-        Ok(BcTrainer {
-            task,
-            strategy,
-            config,
-            expert,
-            model,
-            env,
-            rng,
-            seed,
-            data: Datasets::default(),
-            episodes_used,
-            env_time_s: 0.0,
-            log: Vec::new(),
-            stages,
-            learnt,
-            evaluations: Vec::new(),
-        })
+        let mut trainer =
+            BcTrainer::with_model(scene, task, strategy, config, expert, seed, model, rng)?;
+        trainer.episodes_used = stages.iter().map(|s| s.episodes).sum();
+        trainer.learnt = strategy.stages().to_vec();
+        trainer.stages = stages;
+        Ok(trainer)
     }
 
     /// Seed of training episode `i` (even indices; evaluation uses odd ones).

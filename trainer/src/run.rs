@@ -139,6 +139,15 @@ fn blob_of(
     Ok((checkpoint, blob))
 }
 
+/// The metrics.csv cell of the periodic evaluation made after `episode` (empty if none).
+fn eval_cell(evaluations: &[(usize, f64)], episode: usize) -> String {
+    evaluations
+        .iter()
+        .find(|e| e.0 == episode)
+        .map(|e| e.1.to_string())
+        .unwrap_or_default()
+}
+
 /// Runs the whole pipeline and returns the summary.
 pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
     let wall = Instant::now();
@@ -233,13 +242,9 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
     let mut metrics = String::from(
         "stage,episode,train_success,rolling_success,loss,eval_success,admissible_share\n",
     );
+    let bc_evaluations: Vec<(usize, f64)> = bc.evaluations.iter().map(|e| (e.0, e.2)).collect();
     for l in &bc.log {
-        let eval = bc
-            .evaluations
-            .iter()
-            .find(|e| e.0 == l.episode)
-            .map(|e| e.2.to_string())
-            .unwrap_or_default();
+        let eval = eval_cell(&bc_evaluations, l.episode);
         let _ = writeln!(
             metrics,
             "{},{},{},{:.4},{:.6},{eval},",
@@ -311,12 +316,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
             stages.choreographer = choreo.episodes;
             env_time_s += choreo.env_time_s;
             for l in &choreo.log {
-                let eval = choreo
-                    .evaluations
-                    .iter()
-                    .find(|e| e.0 == l.episode)
-                    .map(|e| e.1.to_string())
-                    .unwrap_or_default();
+                let eval = eval_cell(&choreo.evaluations, l.episode);
                 let _ = writeln!(
                     metrics,
                     "choreographer,{},{},{:.4},{:.6},{eval},{:.3}",
