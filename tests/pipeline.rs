@@ -33,7 +33,10 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
         final_eval_episodes: 10,
         choreographer: true,
         behaviours_from: None,
+        checkpoint_every: 5,
         out: dir.path().to_path_buf(),
+        resume: false,
+        halt_after: None,
     };
     let summary = run_all(&config).expect("run");
     let by_stage = &summary.train_episodes_by_stage;

@@ -9,7 +9,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use candle_core::{D, Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use candle_nn::ParamsAdamW;
 use policy_core::arch::{Behaviour, N_BEHAVIOURS, Part};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -18,6 +18,8 @@ use sim_harness::{FetchEnv, RewardKind, Scene, Task};
 
 use crate::expert::{Expert, Input};
 use crate::model::{self, Model};
+use crate::optim::ResumableAdamW;
+use crate::resume::{Snapshot, Tensors};
 use crate::stats::episode_seed;
 
 /// The paper's two reward conditions (section IV).
@@ -107,7 +109,7 @@ pub fn gae(rewards: &[f64], values: &[f64], gamma: f64, lambda: f64) -> (Vec<f64
 }
 
 /// One logged choreographer episode.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ChoreoLog {
     pub episode: usize,
     pub worker: usize,
@@ -133,6 +135,56 @@ pub struct ChoreoResult {
 /// Evaluates the current model deterministically (success rate).
 pub type EvalHook<'a> = &'a (dyn Fn(&Model) -> Result<f64, String> + Sync);
 
+/// Writes a resume checkpoint from the choreographer's progress and tensors (optimiser
+/// moments, best arbiter); the model's weights are read by the hook itself.
+pub type CheckpointHook<'a> = &'a (dyn Fn(&ChoreoProgress, Tensors) -> Result<(), String> + Sync);
+
+/// What the periodic hooks of the choreographer are given.
+pub struct A3cHooks<'a> {
+    /// Periodic deterministic evaluation every `eval_every` training episodes (0: off).
+    pub eval_every: usize,
+    pub eval: Option<EvalHook<'a>>,
+    /// A resume checkpoint every `checkpoint_every` training episodes (0: off).
+    pub checkpoint_every: usize,
+    pub checkpoint: Option<CheckpointHook<'a>>,
+}
+
+impl<'a> A3cHooks<'a> {
+    /// No evaluations, no checkpoints.
+    pub fn none() -> A3cHooks<'a> {
+        A3cHooks {
+            eval_every: 0,
+            eval: None,
+            checkpoint_every: 0,
+            checkpoint: None,
+        }
+    }
+
+    /// Periodic evaluations only.
+    pub fn eval(eval_every: usize, eval: EvalHook<'a>) -> A3cHooks<'a> {
+        A3cHooks {
+            eval_every,
+            eval: Some(eval),
+            ..A3cHooks::none()
+        }
+    }
+}
+
+/// The choreographer's non-tensor state at a checkpoint (see [`crate::resume`]).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ChoreoProgress {
+    /// Choreographer episodes handed out before the checkpoint (the next episode index).
+    pub episodes: usize,
+    pub log: Vec<ChoreoLog>,
+    pub recent: Vec<bool>,
+    pub evaluations: Vec<(usize, f64)>,
+    pub best_success: Option<f64>,
+    /// Each worker's generator after its last finished episode.
+    pub rngs: Vec<ChaCha8Rng>,
+    pub env_time_s: f64,
+    pub updates_per_worker: Vec<usize>,
+}
+
 struct Trajectory {
     admissible: usize,
     inputs: Vec<Input>,
@@ -148,7 +200,7 @@ fn err(e: candle_core::Error) -> String {
 /// Shared state of one A3C run.
 struct Shared<'a> {
     model: &'a Model,
-    optimiser: Mutex<AdamW>,
+    optimiser: Mutex<ResumableAdamW>,
     next_episode: AtomicUsize,
     stop: AtomicBool,
     log: Mutex<Vec<ChoreoLog>>,
@@ -156,13 +208,63 @@ struct Shared<'a> {
     evaluations: Mutex<Vec<(usize, f64)>>,
     /// The best periodic evaluation so far and a copy of the arbiter it evaluated.
     best: Mutex<Option<(f64, Vec<Tensor>)>>,
+    /// Per worker: its generator after its last episode, its optimiser steps.
+    rngs: Mutex<Vec<ChaCha8Rng>>,
+    updates: Mutex<Vec<usize>>,
+    env_time_s: Mutex<f64>,
     bar: indicatif::ProgressBar,
-    eval_every: usize,
-    eval: Option<EvalHook<'a>>,
+    hooks: &'a A3cHooks<'a>,
+}
+
+fn poisoned<T>(_: T) -> String {
+    "A3C lock poisoned".to_string()
+}
+
+const BEST_PREFIX: &str = "choreo.best";
+const ADAM_PREFIX: &str = "choreo.adam";
+
+impl Shared<'_> {
+    /// The progress and tensors of a checkpoint taken after `episodes` episodes; the
+    /// caller holds the optimiser (passed in) so no update lands meanwhile.
+    fn checkpoint(
+        &self,
+        optimiser: &ResumableAdamW,
+        first_episode: usize,
+        episodes: usize,
+    ) -> Result<(ChoreoProgress, Tensors), String> {
+        let mut tensors = Tensors::new();
+        crate::resume::put_adam(&mut tensors, ADAM_PREFIX, &optimiser.state().map_err(err)?)?;
+        let best = self.best.lock().map_err(poisoned)?;
+        if let Some((_, copies)) = best.as_ref() {
+            for (i, t) in copies.iter().enumerate() {
+                tensors.insert(format!("{BEST_PREFIX}.{i:03}"), t.clone());
+            }
+        }
+        let mut log = self.log.lock().map_err(poisoned)?.clone();
+        log.retain(|l| l.episode <= first_episode + episodes);
+        log.sort_by_key(|l| l.episode);
+        let progress = ChoreoProgress {
+            episodes,
+            log,
+            recent: self.recent.lock().map_err(poisoned)?.clone(),
+            evaluations: self.evaluations.lock().map_err(poisoned)?.clone(),
+            best_success: best.as_ref().map(|b| b.0),
+            rngs: self.rngs.lock().map_err(poisoned)?.clone(),
+            env_time_s: *self.env_time_s.lock().map_err(poisoned)?,
+            updates_per_worker: self.updates.lock().map_err(poisoned)?.clone(),
+        };
+        Ok((progress, tensors))
+    }
+}
+
+/// The generator of `worker` in a fresh run.
+fn worker_rng(seed: u64, worker: usize) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(episode_seed(seed ^ 0xA3C0, worker as u64))
 }
 
 /// Trains the arbiter of `model` in place. Episode seeds continue the run's training
-/// sequence from `first_episode`.
+/// sequence from `first_episode`. With `resume`, training continues from the
+/// choreographer checkpoint in it (the model's weights must already be restored).
 #[allow(clippy::too_many_arguments)]
 pub fn train(
     scene: &Scene,
@@ -173,31 +275,68 @@ pub fn train(
     seed: u64,
     first_episode: usize,
     threads: usize,
-    eval_every: usize,
-    eval: Option<EvalHook>,
+    hooks: &A3cHooks,
+    resume: Option<&Snapshot>,
 ) -> Result<ChoreoResult, String> {
     let params = ParamsAdamW {
         lr: config.learning_rate,
         weight_decay: 0.0,
         ..ParamsAdamW::default()
     };
+    let threads = threads.max(1);
+    let mut optimiser = ResumableAdamW::new(model.part_vars(Part::Arbiter), params).map_err(err)?;
+    let mut rngs: Vec<ChaCha8Rng> = (0..threads).map(|w| worker_rng(seed, w)).collect();
+    let mut start = ChoreoProgress {
+        episodes: 0,
+        log: Vec::new(),
+        recent: Vec::new(),
+        evaluations: Vec::new(),
+        best_success: None,
+        rngs: Vec::new(),
+        env_time_s: 0.0,
+        updates_per_worker: vec![0; threads],
+    };
+    let mut best = None;
+    if let Some(snapshot) = resume
+        && let Some(progress) = &snapshot.progress.choreo
+    {
+        optimiser
+            .restore(&crate::resume::take_adam(snapshot, ADAM_PREFIX)?)
+            .map_err(err)?;
+        for (rng, saved) in rngs.iter_mut().zip(&progress.rngs) {
+            *rng = saved.clone();
+        }
+        if let Some(success) = progress.best_success {
+            let copies = (0..model.part_vars(Part::Arbiter).len())
+                .map(|i| snapshot.tensor(&format!("{BEST_PREFIX}.{i:03}")).cloned())
+                .collect::<Result<Vec<_>, _>>()?;
+            best = Some((success, copies));
+        }
+        start = progress.clone();
+        start.updates_per_worker.resize(threads, 0);
+    }
+    let bar = crate::progress::stage_bar("choreographer", config.budget);
+    bar.set_position(start.episodes as u64);
     let shared = Shared {
         model,
-        optimiser: Mutex::new(AdamW::new(model.part_vars(Part::Arbiter), params).map_err(err)?),
-        next_episode: AtomicUsize::new(0),
+        optimiser: Mutex::new(optimiser),
+        next_episode: AtomicUsize::new(start.episodes),
         stop: AtomicBool::new(false),
-        log: Mutex::new(Vec::new()),
-        recent: Mutex::new(Vec::new()),
-        evaluations: Mutex::new(Vec::new()),
-        best: Mutex::new(None),
-        bar: crate::progress::stage_bar("choreographer", config.budget),
-        eval_every,
-        eval,
+        log: Mutex::new(start.log),
+        recent: Mutex::new(start.recent),
+        evaluations: Mutex::new(start.evaluations),
+        best: Mutex::new(best),
+        rngs: Mutex::new(rngs.clone()),
+        updates: Mutex::new(start.updates_per_worker),
+        env_time_s: Mutex::new(start.env_time_s),
+        bar,
+        hooks,
     };
-    let threads = threads.max(1);
-    let outcomes: Vec<Result<(usize, f64), String>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|worker| {
+    let outcomes: Vec<Result<(), String>> = std::thread::scope(|s| {
+        let handles: Vec<_> = rngs
+            .into_iter()
+            .enumerate()
+            .map(|(worker, rng)| {
                 let shared = &shared;
                 s.spawn(move || {
                     worker_loop(
@@ -209,6 +348,7 @@ pub fn train(
                         seed,
                         first_episode,
                         worker,
+                        rng,
                     )
                 })
             })
@@ -221,34 +361,22 @@ pub fn train(
             })
             .collect()
     });
-    let mut updates_per_worker = Vec::new();
-    let mut env_time_s = 0.0;
     for outcome in outcomes {
-        let (updates, env_time) = outcome?;
-        updates_per_worker.push(updates);
-        env_time_s += env_time;
+        outcome?;
     }
     shared.bar.abandon();
+    let updates_per_worker = shared.updates.into_inner().map_err(poisoned)?;
+    let env_time_s = shared.env_time_s.into_inner().map_err(poisoned)?;
     // A3C can lose a good policy late in training: ship the best evaluated arbiter.
-    if let Some((_, copies)) = shared
-        .best
-        .into_inner()
-        .map_err(|_| "lock poisoned".to_string())?
-    {
+    if let Some((_, copies)) = shared.best.into_inner().map_err(poisoned)? {
         for (var, copy) in model.part_vars(Part::Arbiter).iter().zip(&copies) {
             var.set(copy).map_err(err)?;
         }
     }
-    let mut log = shared
-        .log
-        .into_inner()
-        .map_err(|_| "log lock poisoned".to_string())?;
+    let mut log = shared.log.into_inner().map_err(poisoned)?;
     log.sort_by_key(|l| l.episode);
     let episodes = log.len();
-    let mut evaluations = shared
-        .evaluations
-        .into_inner()
-        .map_err(|_| "lock poisoned".to_string())?;
+    let mut evaluations = shared.evaluations.into_inner().map_err(poisoned)?;
     evaluations.sort_by_key(|e| e.0);
     Ok(ChoreoResult {
         episodes,
@@ -269,11 +397,11 @@ fn worker_loop(
     seed: u64,
     first_episode: usize,
     worker: usize,
-) -> Result<(usize, f64), String> {
+    mut rng: ChaCha8Rng,
+) -> Result<(), String> {
     let mut env = FetchEnv::new(scene, task, RewardKind::Sparse).map_err(|e| e.to_string())?;
-    let mut rng = ChaCha8Rng::seed_from_u64(episode_seed(seed ^ 0xA3C0, worker as u64));
-    let mut updates = 0;
-    let mut env_time = 0.0;
+    let hooks = shared.hooks;
+    let due = |every: usize, episode: usize| every > 0 && episode.is_multiple_of(every);
     loop {
         if shared.stop.load(Ordering::SeqCst) {
             break;
@@ -292,38 +420,44 @@ fn worker_loop(
             episode_seed,
             &mut rng,
         )?;
-        env_time += t_env;
+        *shared.env_time_s.lock().map_err(poisoned)? += t_env;
+        shared.rngs.lock().map_err(poisoned)?[worker] = rng.clone();
         let loss = update(shared, config, &trajectory)?;
-        updates += 1;
-        let mut recent = shared
-            .recent
-            .lock()
-            .map_err(|_| "lock poisoned".to_string())?;
+        shared.updates.lock().map_err(poisoned)?[worker] += 1;
+        let mut recent = shared.recent.lock().map_err(poisoned)?;
         recent.push(trajectory.success);
         let window = &recent[recent.len().saturating_sub(config.window)..];
         let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;
         // Without periodic evaluations, stop on the (sampled) training success.
-        if shared.eval.is_none() && window.len() == config.window && rolling >= config.threshold {
+        if hooks.eval.is_none() && window.len() == config.window && rolling >= config.threshold {
             shared.stop.store(true, Ordering::SeqCst);
         }
         drop(recent);
         crate::progress::tick(&shared.bar, rolling);
         let episode_number = first_episode + index + 1;
-        if let Some(eval) = shared
-            .eval
-            .filter(|_| shared.eval_every > 0 && episode_number.is_multiple_of(shared.eval_every))
-        {
-            // Holding the optimiser keeps other workers from updating the weights while
-            // they are evaluated, so a stop leaves exactly the evaluated policy.
-            let optimiser = shared
-                .optimiser
-                .lock()
-                .map_err(|_| "optimiser lock poisoned".to_string())?;
+        shared.log.lock().map_err(poisoned)?.push(ChoreoLog {
+            episode: episode_number,
+            worker,
+            success: trajectory.success,
+            rolling_success: rolling,
+            loss,
+            decisions: trajectory.choices.len(),
+            admissible_share: trajectory.admissible as f64 / trajectory.choices.len().max(1) as f64,
+        });
+        let eval = hooks.eval.filter(|_| due(hooks.eval_every, episode_number));
+        let checkpoint = hooks
+            .checkpoint
+            .filter(|_| due(hooks.checkpoint_every, episode_number));
+        if eval.is_none() && checkpoint.is_none() {
+            continue;
+        }
+        // Holding the optimiser keeps other workers from updating the weights while they
+        // are evaluated or saved, so a stop leaves exactly the evaluated policy and a
+        // checkpoint is one consistent state.
+        let optimiser = shared.optimiser.lock().map_err(poisoned)?;
+        if let Some(eval) = eval {
             let success = eval(shared.model)?;
-            let mut best = shared
-                .best
-                .lock()
-                .map_err(|_| "lock poisoned".to_string())?;
+            let mut best = shared.best.lock().map_err(poisoned)?;
             if best.as_ref().is_none_or(|(b, _)| success > *b) {
                 let copies = shared
                     .model
@@ -335,10 +469,7 @@ fn worker_loop(
                 *best = Some((success, copies));
             }
             drop(best);
-            let mut evaluations = shared
-                .evaluations
-                .lock()
-                .map_err(|_| "lock poisoned".to_string())?;
+            let mut evaluations = shared.evaluations.lock().map_err(poisoned)?;
             evaluations.push((episode_number, success));
             // With periodic evaluations, stop when the deterministic policy (what ships) has
             // reached the threshold `stop_evaluations` times in a row.
@@ -347,24 +478,16 @@ fn worker_loop(
             {
                 shared.stop.store(true, Ordering::SeqCst);
             }
-            drop(optimiser);
         }
-        shared
-            .log
-            .lock()
-            .map_err(|_| "lock poisoned".to_string())?
-            .push(ChoreoLog {
-                episode: first_episode + index + 1,
-                worker,
-                success: trajectory.success,
-                rolling_success: rolling,
-                loss,
-                decisions: trajectory.choices.len(),
-                admissible_share: trajectory.admissible as f64
-                    / trajectory.choices.len().max(1) as f64,
-            });
+        // A run that has decided to stop needs no checkpoint: resuming from the previous
+        // one reaches the same decision.
+        if let Some(checkpoint) = checkpoint.filter(|_| !shared.stop.load(Ordering::SeqCst)) {
+            let (progress, tensors) = shared.checkpoint(&optimiser, first_episode, index + 1)?;
+            checkpoint(&progress, tensors)?;
+        }
+        drop(optimiser);
     }
-    Ok((updates, env_time))
+    Ok(())
 }
 
 /// Runs one episode with the arbiter sampling behaviours; the heads act deterministically.
@@ -558,10 +681,7 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
             ))
         };
         let (loss, grads, h_end, c_end) = step(&h, &c).map_err(err)?;
-        let mut optimiser = shared
-            .optimiser
-            .lock()
-            .map_err(|_| "optimiser lock poisoned".to_string())?;
+        let mut optimiser = shared.optimiser.lock().map_err(poisoned)?;
         // Once a stop is decided the weights are the evaluated ones; late updates from
         // episodes still in flight are dropped.
         if shared.stop.load(Ordering::SeqCst) {

@@ -8,8 +8,8 @@
 //! every episode the current behaviour takes a few Adam steps on ‖π(s) − a*‖².
 
 use candle_core::{Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use policy_core::arch::{Behaviour, Head, Part};
+use candle_nn::ParamsAdamW;
+use policy_core::arch::{ACTION_DIM, Behaviour, Head, OBS_DIM, Part};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -18,6 +18,7 @@ use sim_harness::{FetchEnv, Scene, Task};
 
 use crate::expert::{Action, Expert, Input};
 use crate::model::{self, Model};
+use crate::optim::{AdamState, ResumableAdamW};
 use crate::stats::episode_seed;
 
 /// The five strategies of the paper's Table I.
@@ -103,9 +104,9 @@ impl Default for BcConfig {
 }
 
 /// One logged training episode.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeLog {
-    pub stage: &'static str,
+    pub stage: String,
     /// Training episodes used so far, all stages.
     pub episode: usize,
     pub stage_success: bool,
@@ -114,9 +115,9 @@ pub struct EpisodeLog {
 }
 
 /// Per-stage outcome.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StageResult {
-    pub head: &'static str,
+    pub head: String,
     pub episodes: usize,
     pub rolling_success: f64,
     pub saturated: bool,
@@ -127,6 +128,52 @@ pub struct StageResult {
 struct Datasets {
     per_head: [Vec<(Input, Action)>; Head::COUNT],
 }
+
+/// Where a stage in progress stands at a checkpoint (its optimiser state travels with it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StageCursor {
+    pub head: String,
+    /// `episodes_used` when the stage began.
+    pub start: usize,
+    /// Success of every stage episode so far (the rolling window is taken from it).
+    pub recent: Vec<bool>,
+}
+
+/// Everything of a [`BcTrainer`] that is not a tensor, as a resume checkpoint stores it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BcProgress {
+    pub episodes_used: usize,
+    pub env_time_s: f64,
+    pub log: Vec<EpisodeLog>,
+    pub stages: Vec<StageResult>,
+    pub learnt: Vec<String>,
+    pub evaluations: Vec<(usize, String, f64)>,
+    pub rng: ChaCha8Rng,
+    /// The stage that was running, if the checkpoint was taken inside one.
+    pub stage: Option<StageCursor>,
+}
+
+/// A stage to continue instead of starting: its cursor and optimiser state.
+struct PendingStage {
+    cursor: StageCursor,
+    adam: AdamState,
+}
+
+/// What the periodic hooks of behaviour cloning are given.
+pub struct BcHooks<'a> {
+    /// Periodic deterministic evaluation every `eval_every` training episodes (0: off).
+    pub eval_every: usize,
+    pub eval: Option<EvalHook<'a>>,
+    /// A resume checkpoint every `checkpoint_every` training episodes and at the end of
+    /// every stage (0: off).
+    pub checkpoint_every: usize,
+    pub checkpoint: Option<CheckpointHook<'a>>,
+}
+
+/// Writes a resume checkpoint of the trainer; inside a stage it also gets the stage's
+/// cursor and optimiser.
+pub type CheckpointHook<'a> =
+    &'a dyn Fn(&BcTrainer, Option<(&StageCursor, &ResumableAdamW)>) -> Result<(), String>;
 
 /// Behaviour cloning state for one run.
 pub struct BcTrainer {
@@ -148,11 +195,34 @@ pub struct BcTrainer {
     /// Heads whose training has finished (the sequential strategies drive their phases).
     learnt: Vec<Head>,
     /// (training episodes, stage, deterministic success) from the periodic evaluations.
-    pub evaluations: Vec<(usize, &'static str, f64)>,
+    pub evaluations: Vec<(usize, String, f64)>,
+    /// Set when restored from a checkpoint taken inside a stage.
+    pending: Option<PendingStage>,
 }
 
 /// Evaluates the current model deterministically (success rate), given the stage's head.
 pub type EvalHook<'a> = &'a (dyn Fn(&Model, Head) -> Result<f64, String> + Sync);
+
+impl<'a> BcHooks<'a> {
+    /// No evaluations, no checkpoints.
+    pub fn none() -> BcHooks<'a> {
+        BcHooks {
+            eval_every: 0,
+            eval: None,
+            checkpoint_every: 0,
+            checkpoint: None,
+        }
+    }
+
+    /// Periodic evaluations only.
+    pub fn eval(eval_every: usize, eval: EvalHook<'a>) -> BcHooks<'a> {
+        BcHooks {
+            eval_every,
+            eval: Some(eval),
+            ..BcHooks::none()
+        }
+    }
+}
 
 /// Mean and std of each input dimension over `inputs` (std floored to stay invertible).
 fn normaliser(inputs: &[Input]) -> (Vec<f32>, Vec<f32>) {
@@ -208,6 +278,7 @@ impl BcTrainer {
             stages: Vec::new(),
             learnt: Vec::new(),
             evaluations: Vec::new(),
+            pending: None,
         })
     }
 
@@ -281,21 +352,19 @@ impl BcTrainer {
         episode_seed(seed, 2 * i as u64)
     }
 
-    /// Trains every stage of the strategy; returns the per-stage results.
-    pub fn train(&mut self, eval_every: usize, eval: Option<EvalHook>) -> Result<(), String> {
+    /// Trains every stage of the strategy that is not learnt yet.
+    pub fn train(&mut self, hooks: &BcHooks) -> Result<(), String> {
         for &head in self.strategy.stages() {
-            self.train_stage(head, eval_every, eval)?;
+            if !self.learnt.contains(&head) {
+                self.train_stage(head, hooks)?;
+            }
         }
         Ok(())
     }
 
-    /// Trains one head until its rolling success saturates or its budget is spent.
-    pub fn train_stage(
-        &mut self,
-        head: Head,
-        eval_every: usize,
-        eval: Option<EvalHook>,
-    ) -> Result<(), String> {
+    /// Trains one head until its rolling success saturates or its budget is spent
+    /// (continuing the stage a restored checkpoint was taken in).
+    pub fn train_stage(&mut self, head: Head, hooks: &BcHooks) -> Result<(), String> {
         let frozen = self.strategy.freezes() && head != Head::Approach;
         let mut vars = self.model.part_vars(Part::Head(head));
         if !frozen {
@@ -306,16 +375,30 @@ impl BcTrainer {
             weight_decay: 0.0,
             ..ParamsAdamW::default()
         };
-        let mut opt = AdamW::new(vars, params).map_err(candle_err)?;
-        let mut recent: Vec<bool> = Vec::new();
+        let mut opt = ResumableAdamW::new(vars, params).map_err(candle_err)?;
+        let (start, mut recent) = match self.pending.take() {
+            None => (self.episodes_used, Vec::new()),
+            Some(p) if p.cursor.head == head.name() => {
+                opt.restore(&p.adam).map_err(candle_err)?;
+                (p.cursor.start, p.cursor.recent)
+            }
+            Some(p) => {
+                return Err(format!(
+                    "the checkpoint was taken inside stage {}, not {}",
+                    p.cursor.head,
+                    head.name()
+                ));
+            }
+        };
         let bar = crate::progress::stage_bar(head.name(), self.config.stage_budget);
-        let start = self.episodes_used;
+        bar.set_position(recent.len() as u64);
         let mut saturated = false;
         let warmup_in_stage = if head == self.strategy.stages()[0] {
             self.config.warmup_episodes
         } else {
             0
         };
+        let due = |every: usize, episodes: usize| every > 0 && episodes.is_multiple_of(every);
         while self.episodes_used - start + warmup_in_stage < self.config.stage_budget {
             let success = self.episode(Some(head))?;
             let loss = self.update(head, frozen, &mut opt)?;
@@ -323,35 +406,160 @@ impl BcTrainer {
             let window = &recent[recent.len().saturating_sub(self.config.window)..];
             let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;
             self.log.push(EpisodeLog {
-                stage: head.name(),
+                stage: head.name().into(),
                 episode: self.episodes_used,
                 stage_success: success,
                 rolling_success: rolling,
                 loss,
             });
             crate::progress::tick(&bar, rolling);
-            if let Some(eval) =
-                eval.filter(|_| eval_every > 0 && self.episodes_used.is_multiple_of(eval_every))
+            if let Some(eval) = hooks
+                .eval
+                .filter(|_| due(hooks.eval_every, self.episodes_used))
             {
                 let success = eval(&self.model, head)?;
                 self.evaluations
-                    .push((self.episodes_used, head.name(), success));
+                    .push((self.episodes_used, head.name().into(), success));
             }
             if window.len() == self.config.window && rolling >= self.config.threshold {
                 saturated = true;
                 break;
             }
+            if let Some(checkpoint) = hooks
+                .checkpoint
+                .filter(|_| due(hooks.checkpoint_every, self.episodes_used))
+            {
+                let cursor = StageCursor {
+                    head: head.name().into(),
+                    start,
+                    recent: recent.clone(),
+                };
+                checkpoint(self, Some((&cursor, &opt)))?;
+            }
         }
         let rolling = self.log.last().map_or(0.0, |l| l.rolling_success);
         bar.abandon();
         self.stages.push(StageResult {
-            head: head.name(),
+            head: head.name().into(),
             episodes: self.episodes_used - start + warmup_in_stage,
             rolling_success: rolling,
             saturated,
         });
         self.learnt.push(head);
+        if let Some(checkpoint) = hooks.checkpoint.filter(|_| hooks.checkpoint_every > 0) {
+            checkpoint(self, None)?;
+        }
         Ok(())
+    }
+
+    /// The trainer's non-tensor state (with `stage` when taken inside a stage).
+    pub fn progress(&self, stage: Option<&StageCursor>) -> BcProgress {
+        BcProgress {
+            episodes_used: self.episodes_used,
+            env_time_s: self.env_time_s,
+            log: self.log.clone(),
+            stages: self.stages.clone(),
+            learnt: self.learnt.iter().map(|h| h.name().to_string()).collect(),
+            evaluations: self.evaluations.clone(),
+            rng: self.rng.clone(),
+            stage: stage.cloned(),
+        }
+    }
+
+    /// The datasets as tensors: `data.<head>.inputs` (n, 28) and `data.<head>.labels` (n, 5).
+    pub fn dataset_tensors(&self) -> candle_core::Result<Vec<(String, Tensor)>> {
+        let mut out = Vec::new();
+        for head in Head::ALL {
+            let data = &self.data.per_head[head.index()];
+            if data.is_empty() {
+                continue;
+            }
+            let inputs: Vec<f32> = data.iter().flat_map(|(x, _)| *x).collect();
+            let labels: Vec<f32> = data.iter().flat_map(|(_, a)| *a).collect();
+            let n = data.len();
+            out.push((
+                format!("data.{}.inputs", head.name()),
+                Tensor::from_vec(inputs, (n, OBS_DIM), &Device::Cpu)?,
+            ));
+            out.push((
+                format!("data.{}.labels", head.name()),
+                Tensor::from_vec(labels, (n, ACTION_DIM), &Device::Cpu)?,
+            ));
+        }
+        Ok(out)
+    }
+
+    /// A trainer continuing from a resume checkpoint: `model` and `tensors` hold its
+    /// weights and datasets, `stage_adam` the optimiser of the stage it was taken in.
+    #[allow(clippy::too_many_arguments)]
+    pub fn restore(
+        scene: &Scene,
+        task: Task,
+        strategy: Strategy,
+        config: BcConfig,
+        expert: Expert,
+        seed: u64,
+        model: Model,
+        progress: &BcProgress,
+        tensors: &crate::resume::Tensors,
+        stage_adam: Option<AdamState>,
+    ) -> Result<BcTrainer, String> {
+        let mut trainer = BcTrainer::with_model(
+            scene,
+            task,
+            strategy,
+            config,
+            expert,
+            seed,
+            model,
+            progress.rng.clone(),
+        )?;
+        for head in Head::ALL {
+            let (Some(inputs), Some(labels)) = (
+                tensors.get(&format!("data.{}.inputs", head.name())),
+                tensors.get(&format!("data.{}.labels", head.name())),
+            ) else {
+                continue;
+            };
+            let rows = |t: &Tensor| t.to_vec2::<f32>().map_err(candle_err);
+            let (inputs, labels) = (rows(inputs)?, rows(labels)?);
+            if inputs.len() != labels.len() {
+                return Err(format!(
+                    "checkpoint dataset of {}: {} inputs but {} labels",
+                    head.name(),
+                    inputs.len(),
+                    labels.len()
+                ));
+            }
+            for (x, a) in inputs.iter().zip(&labels) {
+                let x: Input = x.as_slice().try_into().map_err(|_| {
+                    format!("checkpoint dataset of {}: bad input width", head.name())
+                })?;
+                let a: Action = a.as_slice().try_into().map_err(|_| {
+                    format!("checkpoint dataset of {}: bad label width", head.name())
+                })?;
+                trainer.data.per_head[head.index()].push((x, a));
+            }
+        }
+        trainer.episodes_used = progress.episodes_used;
+        trainer.env_time_s = progress.env_time_s;
+        trainer.log = progress.log.clone();
+        trainer.stages = progress.stages.clone();
+        trainer.evaluations = progress.evaluations.clone();
+        trainer.learnt = progress
+            .learnt
+            .iter()
+            .map(|name| Head::from_name(name).ok_or_else(|| format!("unknown head {name}")))
+            .collect::<Result<_, _>>()?;
+        trainer.pending = match (&progress.stage, stage_adam) {
+            (Some(cursor), Some(adam)) => Some(PendingStage {
+                cursor: cursor.clone(),
+                adam,
+            }),
+            (None, None) => None,
+            _ => return Err("checkpoint has a stage cursor without its optimiser".into()),
+        };
+        Ok(trainer)
     }
 
     /// The learner's action for `head`: sampled when `explore`, else tanh(mean).
@@ -446,7 +654,12 @@ impl BcTrainer {
     }
 
     /// Adam steps on the head's dataset; returns the mean loss.
-    fn update(&mut self, head: Head, frozen: bool, opt: &mut AdamW) -> Result<f32, String> {
+    fn update(
+        &mut self,
+        head: Head,
+        frozen: bool,
+        opt: &mut ResumableAdamW,
+    ) -> Result<f32, String> {
         let data = &self.data.per_head[head.index()];
         if data.is_empty() {
             return Ok(0.0);

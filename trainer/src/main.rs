@@ -70,6 +70,13 @@ struct Train {
     /// Run directory.
     #[arg(long = "run-dir", default_value = "runs/latest")]
     run_dir: PathBuf,
+    /// Write a resume checkpoint every this many training episodes (and after every
+    /// behaviour-cloning stage); 0 turns checkpoints off.
+    #[arg(long, default_value_t = 100)]
+    checkpoint_every: usize,
+    /// Continue the run in `--run-dir` from its last checkpoint (same options required).
+    #[arg(long)]
+    resume: bool,
 }
 
 #[derive(Subcommand)]
@@ -175,7 +182,10 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         final_eval_episodes: train.eval_episodes,
         choreographer,
         behaviours_from: from,
+        checkpoint_every: train.checkpoint_every,
         out: train.run_dir.clone(),
+        resume: train.resume,
+        halt_after: None,
     };
     let summary = run_all(&config)?;
     println!(

@@ -187,6 +187,63 @@ impl Model {
         Ok(())
     }
 
+    /// Every parameter and the normaliser, under `model.<name>` (for resume checkpoints).
+    pub fn named_tensors(&self) -> Result<Vec<(String, Tensor)>> {
+        let mut out = vec![
+            (
+                "model.normalizer.mean".to_string(),
+                Tensor::from_slice(&self.mean_values, OBS_DIM, &Device::Cpu)?,
+            ),
+            (
+                "model.normalizer.std".to_string(),
+                Tensor::from_slice(&self.std_values, OBS_DIM, &Device::Cpu)?,
+            ),
+        ];
+        for (name, var) in &self.vars {
+            out.push((format!("model.{name}"), var.as_tensor().copy()?));
+        }
+        Ok(out)
+    }
+
+    /// The model [`Model::named_tensors`] wrote; every parameter must be present with its
+    /// architecture shape.
+    pub fn from_named(tensors: &BTreeMap<String, Tensor>) -> std::result::Result<Model, String> {
+        let get = |name: &str| {
+            tensors
+                .get(&format!("model.{name}"))
+                .ok_or_else(|| format!("resume checkpoint has no tensor model.{name}"))
+        };
+        let values = |name: &str| -> std::result::Result<Vec<f32>, String> {
+            let v = get(name)?.to_vec1::<f32>().map_err(|e| e.to_string())?;
+            if v.len() != OBS_DIM {
+                return Err(format!(
+                    "model.{name} has {} values, not {OBS_DIM}",
+                    v.len()
+                ));
+            }
+            Ok(v)
+        };
+        let (mean, std) = (values("normalizer.mean")?, values("normalizer.std")?);
+        let mut vars = BTreeMap::new();
+        for spec in arch::TENSORS.iter().filter(|t| t.part != Part::Normalizer) {
+            let t = get(spec.name)?;
+            if t.dims() != spec.shape {
+                return Err(format!(
+                    "model.{} has shape {:?}, the architecture says {:?}",
+                    spec.name,
+                    t.dims(),
+                    spec.shape
+                ));
+            }
+            vars.insert(
+                spec.name,
+                Var::from_tensor(&t.copy().map_err(|e| e.to_string())?)
+                    .map_err(|e| e.to_string())?,
+            );
+        }
+        Model::with_vars(vars, &mean, &std).map_err(|e| e.to_string())
+    }
+
     /// A bit-exact snapshot of some parameters (used to prove freezing).
     pub fn snapshot(&self, part: Part) -> Result<Vec<Vec<u32>>> {
         self.part_vars(part)

@@ -12,12 +12,14 @@ use serde::Serialize;
 use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Scene, Task};
 
-use crate::a3c::{self, A3cConfig, Reward};
-use crate::bc::{BcConfig, BcTrainer, StageResult, Strategy};
+use crate::a3c::{self, A3cConfig, A3cHooks, ChoreoProgress, Reward};
+use crate::bc::{BcConfig, BcHooks, BcProgress, BcTrainer, StageCursor, StageResult, Strategy};
 use crate::evaluate::{EvalReport, Sequencing, evaluate_blob};
 use crate::expert::{Expert, ExpertConfig};
 use crate::model::{Model, OBS_CLIP};
+use crate::optim::ResumableAdamW;
 use crate::plot::{Series, line_plot};
+use crate::resume::{self, Progress, Snapshot, Tensors};
 
 /// Everything a run is configured by (written to config.json).
 #[derive(Clone, Debug, Serialize)]
@@ -40,8 +42,54 @@ pub struct RunConfig {
     /// Start from the behaviours of this earlier run directory instead of cloning them
     /// (`trainer choreographer --from DIR`).
     pub behaviours_from: Option<PathBuf>,
+    /// A resume checkpoint every this many training episodes, and at the end of every
+    /// behaviour-cloning stage (0: none).
+    pub checkpoint_every: usize,
     #[serde(skip)]
     pub out: PathBuf,
+    /// Continue from the run directory's resume checkpoint (`--resume`).
+    #[serde(skip)]
+    pub resume: bool,
+    /// Test seam: fail right after writing the first checkpoint at or beyond this many
+    /// training episodes, as a kill would leave the run directory.
+    #[serde(skip)]
+    pub halt_after: Option<usize>,
+}
+
+/// Prefix of the behaviour-cloning stage optimiser in a resume checkpoint.
+const BC_ADAM_PREFIX: &str = "bc.adam";
+
+/// The resume checkpoint of `config.out`, checked against `config`; `None` (with a note on
+/// stderr) when there is none yet, so the run starts from the beginning.
+fn resume_snapshot(config: &RunConfig) -> Result<Option<Snapshot>, String> {
+    let path = config.out.join(resume::FILE);
+    if !path.exists() {
+        eprintln!(
+            "--resume: no checkpoint at {}; starting from the beginning",
+            path.display()
+        );
+        return Ok(None);
+    }
+    let snapshot = Snapshot::load(&path)?;
+    let now = serde_json::to_value(config).map_err(|e| e.to_string())?;
+    if snapshot.progress.config != now {
+        let (Some(then), Some(now)) = (snapshot.progress.config.as_object(), now.as_object())
+        else {
+            return Err(format!("{}: unreadable configuration", path.display()));
+        };
+        let differing: Vec<&str> = now
+            .iter()
+            .filter(|(k, v)| then.get(*k) != Some(v))
+            .map(|(k, _)| k.as_str())
+            .collect();
+        return Err(format!(
+            "{}: the checkpoint was written with other settings ({}); resume with the same \
+             options or start a new run directory",
+            path.display(),
+            differing.join(", ")
+        ));
+    }
+    Ok(Some(snapshot))
 }
 
 /// The behaviours checkpoint and per-stage episode counts of an earlier run directory.
@@ -67,7 +115,7 @@ fn earlier_behaviours(dir: &Path) -> Result<(Checkpoint, Vec<StageResult>), Stri
                 )
             })?;
         stages.push(StageResult {
-            head,
+            head: head.into(),
             episodes: episodes as usize,
             rolling_success: 0.0,
             saturated: true,
@@ -155,7 +203,13 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
     for dir in [out.clone(), out.join("checkpoints"), out.join("plots")] {
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
+    let snapshot = if config.resume {
+        resume_snapshot(config)?
+    } else {
+        None
+    };
     write_json(&out.join("config.json"), config)?;
+    let earlier_wall_s = snapshot.as_ref().map_or(0.0, |s| s.progress.wall_clock_s);
     let scene = Scene::load(config.object).map_err(|e| e.to_string())?;
     let expert = Expert::new(
         config.object,
@@ -163,7 +217,34 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         ExpertConfig::default(),
     );
     // (wall seconds, simulator thread-seconds) spent in evaluations.
-    let eval_time = std::sync::Mutex::new((0.0f64, 0.0f64));
+    let eval_time = std::sync::Mutex::new(snapshot.as_ref().map_or((0.0, 0.0), |s| {
+        (s.progress.eval_wall_s, s.progress.eval_env_time_s)
+    }));
+    // Writes a resume checkpoint; the test seam `halt_after` stops the run right after it.
+    let save_checkpoint =
+        |bc: BcProgress, choreo: Option<ChoreoProgress>, tensors: Tensors| -> Result<(), String> {
+            let episodes = bc.episodes_used + choreo.as_ref().map_or(0, |c| c.episodes);
+            let (eval_wall_s, eval_env_time_s) = eval_time.lock().map(|t| *t).unwrap_or((0.0, 0.0));
+            let snapshot = Snapshot {
+                progress: Progress {
+                    version: resume::VERSION,
+                    config: serde_json::to_value(config).map_err(|e| e.to_string())?,
+                    wall_clock_s: earlier_wall_s + wall.elapsed().as_secs_f64(),
+                    eval_wall_s,
+                    eval_env_time_s,
+                    bc,
+                    choreo,
+                },
+                tensors,
+            };
+            snapshot.save(&out.join(resume::FILE))?;
+            match config.halt_after {
+                Some(n) if episodes >= n => Err(format!(
+                    "halted after the checkpoint at {episodes} training episodes"
+                )),
+                _ => Ok(()),
+            }
+        };
     let timed_eval = |blob: &[u8],
                       sequencing: Sequencing,
                       episodes: usize,
@@ -191,8 +272,26 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         Some(dir) => Some(earlier_behaviours(dir)?),
         None => None,
     };
-    let mut bc = match &earlier {
-        Some((checkpoint, stages)) => BcTrainer::from_checkpoint(
+    let mut bc = match (&snapshot, &earlier) {
+        (Some(snapshot), _) => {
+            let stage_adam = match snapshot.progress.bc.stage {
+                Some(_) => Some(resume::take_adam(snapshot, BC_ADAM_PREFIX)?),
+                None => None,
+            };
+            BcTrainer::restore(
+                &scene,
+                config.task,
+                config.strategy,
+                config.bc.clone(),
+                expert,
+                config.seed,
+                Model::from_named(&snapshot.tensors)?,
+                &snapshot.progress.bc,
+                &snapshot.tensors,
+                stage_adam,
+            )?
+        }
+        (None, Some((checkpoint, stages))) => BcTrainer::from_checkpoint(
             &scene,
             config.task,
             config.strategy,
@@ -202,7 +301,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
             checkpoint,
             stages.clone(),
         )?,
-        None => BcTrainer::new(
+        (None, None) => BcTrainer::new(
             &scene,
             config.task,
             config.strategy,
@@ -225,13 +324,34 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         )?
         .success_rate)
     };
+    let bc_checkpoint = |trainer: &BcTrainer,
+                         stage: Option<(&StageCursor, &ResumableAdamW)>|
+     -> Result<(), String> {
+        let mut tensors: Tensors = trainer
+            .model
+            .named_tensors()
+            .map_err(|e| e.to_string())?
+            .into_iter()
+            .collect();
+        tensors.extend(trainer.dataset_tensors().map_err(|e| e.to_string())?);
+        if let Some((_, opt)) = stage {
+            let state = opt.state().map_err(|e| e.to_string())?;
+            resume::put_adam(&mut tensors, BC_ADAM_PREFIX, &state)?;
+        }
+        save_checkpoint(trainer.progress(stage.map(|s| s.0)), None, tensors)
+    };
     if earlier.is_none() {
-        bc.train(config.eval_every, Some(&bc_eval))?;
+        bc.train(&BcHooks {
+            eval_every: config.eval_every,
+            eval: Some(&bc_eval),
+            checkpoint_every: config.checkpoint_every,
+            checkpoint: Some(&bc_checkpoint),
+        })?;
     }
 
     let mut stages = StageEpisodes::default();
     for s in &bc.stages {
-        match s.head {
+        match s.head.as_str() {
             "approach" => stages.approach = s.episodes,
             "grasp" => stages.grasp = s.episodes,
             "retract" => stages.retract = s.episodes,
@@ -301,6 +421,14 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
             };
             let mut a3c_config = config.a3c.clone();
             a3c_config.reward = config.reward;
+            let bc_progress = bc.progress(None);
+            let bc_tensors = bc.dataset_tensors().map_err(|e| e.to_string())?;
+            let choreo_checkpoint =
+                |progress: &ChoreoProgress, mut tensors: Tensors| -> Result<(), String> {
+                    tensors.extend(bc.model.named_tensors().map_err(|e| e.to_string())?);
+                    tensors.extend(bc_tensors.iter().cloned());
+                    save_checkpoint(bc_progress.clone(), Some(progress.clone()), tensors)
+                };
             let choreo = a3c::train(
                 &scene,
                 config.task,
@@ -310,8 +438,13 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
                 config.seed,
                 bc.episodes_used,
                 config.threads,
-                config.eval_every,
-                Some(&choreo_eval),
+                &A3cHooks {
+                    eval_every: config.eval_every,
+                    eval: Some(&choreo_eval),
+                    checkpoint_every: config.checkpoint_every,
+                    checkpoint: Some(&choreo_checkpoint),
+                },
+                snapshot.as_ref(),
             )?;
             stages.choreographer = choreo.episodes;
             env_time_s += choreo.env_time_s;
@@ -406,7 +539,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         sim_faults: final_eval.sim_faults,
         blob_bytes_f32: blob_f32.len(),
         blob_bytes_int8: blob_int8.len(),
-        wall_clock_s: wall.elapsed().as_secs_f64(),
+        wall_clock_s: earlier_wall_s + wall.elapsed().as_secs_f64(),
         env_time_s: env_time_s + eval_env_time_s,
         train_env_time_s: env_time_s,
         eval_wall_s,

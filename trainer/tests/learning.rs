@@ -5,8 +5,8 @@ use policy_core::arch::{Head, ModelKind, Part};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim_harness::{Object, Scene, Task};
-use trainer::a3c::{self, A3cConfig};
-use trainer::bc::{BcConfig, BcTrainer, Strategy};
+use trainer::a3c::{self, A3cConfig, A3cHooks};
+use trainer::bc::{BcConfig, BcHooks, BcTrainer, Strategy};
 use trainer::expert::{Expert, ExpertConfig};
 use trainer::model::{self, Model};
 
@@ -100,7 +100,8 @@ fn behaviour_cloning_learns_approach_and_freezing_keeps_features_bit_identical()
         5,
     )
     .expect("bc");
-    bc.train_stage(Head::Approach, 0, None).expect("approach");
+    bc.train_stage(Head::Approach, &BcHooks::none())
+        .expect("approach");
     let log = &bc.log;
     let first: f32 = log.iter().take(3).map(|l| l.loss).sum::<f32>() / 3.0;
     let last: f32 = log.iter().rev().take(3).map(|l| l.loss).sum::<f32>() / 3.0;
@@ -119,7 +120,8 @@ fn behaviour_cloning_learns_approach_and_freezing_keeps_features_bit_identical()
         .model
         .snapshot(Part::Head(Head::Grasp))
         .expect("snapshot");
-    bc.train_stage(Head::Grasp, 0, None).expect("grasp");
+    bc.train_stage(Head::Grasp, &BcHooks::none())
+        .expect("grasp");
     assert_eq!(
         before,
         bc.model.snapshot(Part::Features).expect("snapshot"),
@@ -143,9 +145,11 @@ fn without_freezing_later_stages_update_the_features() {
     };
     let mut bc =
         BcTrainer::new(&scene, Task::Rotated, Strategy::Separate, config, expert, 5).expect("bc");
-    bc.train_stage(Head::Approach, 0, None).expect("approach");
+    bc.train_stage(Head::Approach, &BcHooks::none())
+        .expect("approach");
     let before = bc.model.snapshot(Part::Features).expect("snapshot");
-    bc.train_stage(Head::Grasp, 0, None).expect("grasp");
+    bc.train_stage(Head::Grasp, &BcHooks::none())
+        .expect("grasp");
     assert_ne!(before, bc.model.snapshot(Part::Features).expect("snapshot"));
 }
 
@@ -166,7 +170,7 @@ fn same_seed_with_one_thread_gives_identical_weights() {
             11,
         )
         .expect("bc");
-        bc.train(0, None).expect("train");
+        bc.train(&BcHooks::none()).expect("train");
         let a3c_config = A3cConfig {
             budget: 4,
             ..A3cConfig::default()
@@ -180,7 +184,7 @@ fn same_seed_with_one_thread_gives_identical_weights() {
             11,
             bc.episodes_used,
             1,
-            0,
+            &A3cHooks::none(),
             None,
         )
         .expect("a3c");
@@ -210,7 +214,7 @@ fn every_a3c_worker_applies_updates_and_only_the_arbiter_changes() {
         2,
         0,
         2,
-        0,
+        &A3cHooks::none(),
         None,
     )
     .expect("a3c");
