@@ -68,6 +68,17 @@ pub struct A3cConfig {
     pub wrong_choice_penalty: f64,
     /// Decisions per optimiser step (n-step updates, truncated backpropagation in time).
     pub segment: usize,
+    /// Normalise each episode's advantages to zero mean and unit deviation. Right for the
+    /// dense reward, whose rewards come throughout the episode; wrong for the sparse one,
+    /// where it would turn a failed episode's uniformly bad outcome into noise of both
+    /// signs and make the early choices of a successful episode look bad.
+    pub normalize_advantages: bool,
+    /// Self-imitation (Oh et al., 2018): weight of the extra loss that replays the
+    /// arbiter's own successful episodes, pushing it toward choices whose return beat the
+    /// critic's estimate (0: off).
+    pub self_imitation: f64,
+    /// Successful episodes kept for self-imitation (the most recent ones).
+    pub self_imitation_buffer: usize,
 }
 
 impl Default for A3cConfig {
@@ -88,6 +99,31 @@ impl Default for A3cConfig {
             success_reward: 2.0,
             wrong_choice_penalty: 0.5,
             segment: 10,
+            normalize_advantages: true,
+            self_imitation: 0.0,
+            self_imitation_buffer: 64,
+        }
+    }
+}
+
+impl A3cConfig {
+    /// The defaults for `reward`, in one place. Dense (the `Default`): short horizon
+    /// (γ = 0.5, its rewards are immediate), per-episode advantage normalisation. Sparse:
+    /// γ = 0.99 (the reward must reach back across the episode), no normalisation, a lower
+    /// learning rate, self-imitation of the arbiter's own successes, and a budget that
+    /// keeps the run within 3,000 training episodes.
+    pub fn for_reward(reward: Reward) -> A3cConfig {
+        match reward {
+            Reward::Dense => A3cConfig::default(),
+            Reward::Sparse => A3cConfig {
+                reward,
+                gamma: 0.99,
+                learning_rate: 1e-3,
+                normalize_advantages: false,
+                self_imitation: 1.0,
+                budget: 2800,
+                ..A3cConfig::default()
+            },
         }
     }
 }
@@ -183,6 +219,67 @@ pub struct ChoreoProgress {
     pub rngs: Vec<ChaCha8Rng>,
     pub env_time_s: f64,
     pub updates_per_worker: Vec<usize>,
+    /// The self-imitation buffer (inputs travel as the tensor `choreo.successes.inputs`).
+    pub successes: Vec<Success>,
+}
+
+/// A successful episode kept for self-imitation: what the arbiter saw and chose, and the
+/// discounted return from each decision.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Success {
+    #[serde(skip)]
+    pub inputs: Vec<Input>,
+    pub choices: Vec<usize>,
+    pub returns: Vec<f64>,
+}
+
+/// The inputs of every stored success, one row per decision, in order (`None` if empty).
+fn success_inputs(successes: &[Success]) -> candle_core::Result<Option<Tensor>> {
+    let inputs: Vec<Input> = successes
+        .iter()
+        .flat_map(|s| s.inputs.iter().copied())
+        .collect();
+    if inputs.is_empty() {
+        return Ok(None);
+    }
+    model::batch_tensor(&inputs).map(Some)
+}
+
+/// Puts back the inputs [`success_inputs`] stored: each success takes as many rows as it
+/// has choices; any mismatch is an error naming the problem.
+fn restore_success_inputs(successes: &mut [Success], rows: Option<&Tensor>) -> Result<(), String> {
+    let rows = match rows {
+        Some(t) => t.to_vec2::<f32>().map_err(err)?,
+        None => Vec::new(),
+    };
+    let needed: usize = successes.iter().map(|s| s.choices.len()).sum();
+    if rows.len() != needed {
+        return Err(format!(
+            "resume checkpoint: {} self-imitation input rows for {needed} decisions",
+            rows.len()
+        ));
+    }
+    let mut rows = rows.into_iter();
+    for success in successes {
+        success.inputs = rows
+            .by_ref()
+            .take(success.choices.len())
+            .map(|r| Input::try_from(r.as_slice()))
+            .collect::<Result<_, _>>()
+            .map_err(|_| "resume checkpoint: self-imitation inputs of the wrong width")?;
+    }
+    Ok(())
+}
+
+/// Discounted return from every step of an episode that ends after its last reward.
+pub fn discounted_returns(rewards: &[f64], gamma: f64) -> Vec<f64> {
+    let mut out = vec![0.0; rewards.len()];
+    let mut running = 0.0;
+    for (r, o) in rewards.iter().zip(&mut out).rev() {
+        running = r + gamma * running;
+        *o = running;
+    }
+    out
 }
 
 struct Trajectory {
@@ -212,6 +309,8 @@ struct Shared<'a> {
     rngs: Mutex<Vec<ChaCha8Rng>>,
     updates: Mutex<Vec<usize>>,
     env_time_s: Mutex<f64>,
+    /// Recent successful episodes, for self-imitation.
+    successes: Mutex<std::collections::VecDeque<Success>>,
     bar: indicatif::ProgressBar,
     hooks: &'a A3cHooks<'a>,
 }
@@ -222,6 +321,7 @@ fn poisoned<T>(_: T) -> String {
 
 const BEST_PREFIX: &str = "choreo.best";
 const ADAM_PREFIX: &str = "choreo.adam";
+const SUCCESS_INPUTS: &str = "choreo.successes.inputs";
 
 impl Shared<'_> {
     /// The progress and tensors of a checkpoint taken after `episodes` episodes; the
@@ -240,6 +340,16 @@ impl Shared<'_> {
                 tensors.insert(format!("{BEST_PREFIX}.{i:03}"), t.clone());
             }
         }
+        let successes: Vec<Success> = self
+            .successes
+            .lock()
+            .map_err(poisoned)?
+            .iter()
+            .cloned()
+            .collect();
+        if let Some(inputs) = success_inputs(&successes).map_err(err)? {
+            tensors.insert(SUCCESS_INPUTS.to_string(), inputs);
+        }
         let mut log = self.log.lock().map_err(poisoned)?.clone();
         log.retain(|l| l.episode <= first_episode + episodes);
         log.sort_by_key(|l| l.episode);
@@ -252,6 +362,7 @@ impl Shared<'_> {
             rngs: self.rngs.lock().map_err(poisoned)?.clone(),
             env_time_s: *self.env_time_s.lock().map_err(poisoned)?,
             updates_per_worker: self.updates.lock().map_err(poisoned)?.clone(),
+            successes,
         };
         Ok((progress, tensors))
     }
@@ -295,6 +406,7 @@ pub fn train(
         rngs: Vec::new(),
         env_time_s: 0.0,
         updates_per_worker: vec![0; threads],
+        successes: Vec::new(),
     };
     let mut best = None;
     if let Some(snapshot) = resume
@@ -314,6 +426,7 @@ pub fn train(
         }
         start = progress.clone();
         start.updates_per_worker.resize(threads, 0);
+        restore_success_inputs(&mut start.successes, snapshot.tensors.get(SUCCESS_INPUTS))?;
     }
     let bar = crate::progress::stage_bar("choreographer", config.budget);
     bar.set_position(start.episodes as u64);
@@ -329,6 +442,7 @@ pub fn train(
         rngs: Mutex::new(rngs.clone()),
         updates: Mutex::new(start.updates_per_worker),
         env_time_s: Mutex::new(start.env_time_s),
+        successes: Mutex::new(start.successes.into()),
         bar,
         hooks,
     };
@@ -421,8 +535,30 @@ fn worker_loop(
             &mut rng,
         )?;
         *shared.env_time_s.lock().map_err(poisoned)? += t_env;
-        shared.rngs.lock().map_err(poisoned)?[worker] = rng.clone();
         let loss = update(shared, config, &trajectory)?;
+        if config.self_imitation > 0.0 {
+            let replay = {
+                let mut successes = shared.successes.lock().map_err(poisoned)?;
+                if trajectory.success {
+                    successes.push_back(Success {
+                        inputs: trajectory.inputs.clone(),
+                        choices: trajectory.choices.clone(),
+                        returns: discounted_returns(&trajectory.rewards, config.gamma),
+                    });
+                    while successes.len() > config.self_imitation_buffer {
+                        successes.pop_front();
+                    }
+                }
+                match successes.len() {
+                    0 => None,
+                    n => successes.get(rng.random_range(0..n)).cloned(),
+                }
+            };
+            if let Some(replay) = replay {
+                self_imitation_step(shared, config, &replay)?;
+            }
+        }
+        shared.rngs.lock().map_err(poisoned)?[worker] = rng.clone();
         shared.updates.lock().map_err(poisoned)?[worker] += 1;
         let mut recent = shared.recent.lock().map_err(poisoned)?;
         recent.push(trajectory.success);
@@ -587,6 +723,85 @@ fn rollout(
     }
 }
 
+/// The LSTM over `features` (one row per decision) from state (h, c): the outputs, one
+/// row per decision, and the final state.
+fn lstm_sequence(
+    model: &Model,
+    features: &Tensor,
+    h: &Tensor,
+    c: &Tensor,
+) -> candle_core::Result<(Tensor, Tensor, Tensor)> {
+    let (mut h, mut c) = (h.clone(), c.clone());
+    let n = features.dim(0)?;
+    let mut hs = Vec::with_capacity(n);
+    for t in 0..n {
+        let (h2, c2) = model.lstm_step(&features.narrow(0, t, 1)?, &h, &c)?;
+        hs.push(h2.clone());
+        h = h2;
+        c = c2;
+    }
+    Ok((Tensor::cat(&hs, 0)?, h, c))
+}
+
+/// Log-probabilities of the chosen behaviours, one per row of `logits`.
+fn chosen_log_probs(logits: &Tensor, choices: &[usize]) -> candle_core::Result<Tensor> {
+    let log_probs = candle_nn::ops::log_softmax(logits, D::Minus1)?;
+    let choices: Vec<u32> = choices.iter().map(|c| *c as u32).collect();
+    let n = choices.len();
+    let choices = Tensor::from_vec(choices, (n, 1), &Device::Cpu)?;
+    log_probs.gather(&choices, 1)?.flatten_all()
+}
+
+/// Applies `grads` through the shared optimiser, unless a stop has been decided: then the
+/// weights are the evaluated ones and late updates from episodes in flight are dropped.
+/// Returns whether the step was applied.
+fn apply(shared: &Shared, grads: &candle_core::backprop::GradStore) -> Result<bool, String> {
+    let mut optimiser = shared.optimiser.lock().map_err(poisoned)?;
+    if shared.stop.load(Ordering::SeqCst) {
+        return Ok(false);
+    }
+    optimiser.step(grads).map_err(err)?;
+    Ok(true)
+}
+
+/// One self-imitation step on a stored success: the LSTM replays the whole episode and the
+/// loss is −log π(a|s)·(R − V)₊ + value_coef · ½ (R − V)₊², scaled by `self_imitation`, so
+/// only choices that did better than the critic expected are reinforced.
+fn self_imitation_step(
+    shared: &Shared,
+    config: &A3cConfig,
+    stored: &Success,
+) -> Result<(), String> {
+    let model = shared.model;
+    let grads = (|| -> candle_core::Result<candle_core::backprop::GradStore> {
+        let features = model
+            .features(&model::batch_tensor(&stored.inputs)?)?
+            .detach();
+        let (h0, c0) = Model::zero_state()?;
+        let (hs, _, _) = lstm_sequence(model, &features, &h0, &c0)?;
+        let (logits, values) = model.actor_critic(&hs)?;
+        let returns: Vec<f32> = stored.returns.iter().map(|r| *r as f32).collect();
+        let returns = Tensor::from_vec(returns, stored.returns.len(), &Device::Cpu)?;
+        let gap = returns.sub(&values.flatten_all()?)?.relu()?;
+        let policy_loss = chosen_log_probs(&logits, &stored.choices)?
+            .mul(&gap.detach())?
+            .neg()?
+            .mean_all()?;
+        let value_loss = (gap.sqr()?.mean_all()? * 0.5)?;
+        let loss = (policy_loss.add(&(value_loss * config.value_coef)?)? * config.self_imitation)?;
+        let mut grads = loss.backward()?;
+        clip_grad_norm(
+            &mut grads,
+            &model.part_vars(Part::Arbiter),
+            config.grad_clip,
+        )?;
+        Ok(grads)
+    })()
+    .map_err(err)?;
+    apply(shared, &grads)?;
+    Ok(())
+}
+
 /// Advantages and returns come from one pass without gradients over the whole episode
 /// (GAE, normalised advantages); then the episode is replayed in segments of `segment`
 /// decisions, each one clipped Adam step through the LSTM from the previous segment's
@@ -598,20 +813,8 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
         .features(&model::batch_tensor(&traj.inputs).map_err(err)?)
         .map_err(err)?
         .detach();
-    let lstm = |from: usize,
-                to: usize,
-                h: &Tensor,
-                c: &Tensor|
-     -> candle_core::Result<(Tensor, Tensor, Tensor)> {
-        let (mut h, mut c) = (h.clone(), c.clone());
-        let mut hs = Vec::with_capacity(to - from);
-        for t in from..to {
-            let (h2, c2) = model.lstm_step(&features.narrow(0, t, 1)?, &h, &c)?;
-            hs.push(h2.clone());
-            h = h2;
-            c = c2;
-        }
-        Ok((Tensor::cat(&hs, 0)?, h, c))
+    let lstm = |from: usize, to: usize, h: &Tensor, c: &Tensor| {
+        lstm_sequence(model, &features.narrow(0, from, to - from)?, h, c)
     };
     let (h0, c0) = Model::zero_state().map_err(err)?;
     let targets = || -> candle_core::Result<(Vec<f64>, Vec<f64>)> {
@@ -626,11 +829,13 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
         Ok(gae(&traj.rewards, &values, config.gamma, config.gae_lambda))
     };
     let (mut adv, returns) = targets().map_err(err)?;
-    let mean = adv.iter().sum::<f64>() / n as f64;
-    let std = (adv.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / n as f64)
-        .sqrt()
-        .max(1e-6);
-    adv.iter_mut().for_each(|a| *a = (*a - mean) / std);
+    if config.normalize_advantages {
+        let mean = adv.iter().sum::<f64>() / n as f64;
+        let std = (adv.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / n as f64)
+            .sqrt()
+            .max(1e-6);
+        adv.iter_mut().for_each(|a| *a = (*a - mean) / std);
+    }
     let (mut h, mut c) = (h0, c0);
     let mut total = 0.0f32;
     let mut start = 0;
@@ -658,9 +863,7 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
             let seg_adv = to_tensor(&adv[start..end])?;
             let seg_ret = to_tensor(&returns[start..end])?;
             let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
-            let choices: Vec<u32> = traj.choices[start..end].iter().map(|c| *c as u32).collect();
-            let choices = Tensor::from_vec(choices, (m, 1), &Device::Cpu)?;
-            let chosen = log_probs.gather(&choices, 1)?.flatten_all()?;
+            let chosen = chosen_log_probs(&logits, &traj.choices[start..end])?;
             let entropy = log_probs.exp()?.mul(&log_probs)?.sum(1)?.neg()?;
             let policy_loss = chosen.mul(&seg_adv)?.neg()?.mean_all()?;
             let value_loss = values.sub(&seg_ret)?.sqr()?.mean_all()?;
@@ -681,14 +884,9 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
             ))
         };
         let (loss, grads, h_end, c_end) = step(&h, &c).map_err(err)?;
-        let mut optimiser = shared.optimiser.lock().map_err(poisoned)?;
-        // Once a stop is decided the weights are the evaluated ones; late updates from
-        // episodes still in flight are dropped.
-        if shared.stop.load(Ordering::SeqCst) {
+        if !apply(shared, &grads)? {
             return Ok(total);
         }
-        optimiser.step(&grads).map_err(err)?;
-        drop(optimiser);
         total += loss;
         h = h_end;
         c = c_end;
@@ -724,6 +922,42 @@ pub fn clip_grad_norm(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn self_imitation_buffer_round_trips_through_its_tensor() {
+        let success = |n: usize, base: f32| Success {
+            inputs: (0..n)
+                .map(|i| std::array::from_fn(|k| base + i as f32 + k as f32 / 100.0))
+                .collect(),
+            choices: vec![1; n],
+            returns: vec![0.5; n],
+        };
+        let stored = vec![success(3, 0.0), success(2, 10.0)];
+        let tensor = success_inputs(&stored).expect("tensor").expect("not empty");
+        let mut restored: Vec<Success> = stored
+            .iter()
+            .map(|s| Success {
+                inputs: Vec::new(),
+                ..s.clone()
+            })
+            .collect();
+        restore_success_inputs(&mut restored, Some(&tensor)).expect("restore");
+        assert_eq!(restored, stored);
+        // One row short: refused, not silently misaligned.
+        let short = tensor.narrow(0, 0, 4).expect("narrow");
+        assert!(restore_success_inputs(&mut restored, Some(&short)).is_err());
+        assert!(success_inputs(&[]).expect("empty").is_none());
+    }
+
+    #[test]
+    fn discounted_returns_match_hand_computed_example() {
+        // γ = 0.5: G2 = 2; G1 = 0 + 0.5·2 = 1; G0 = 1 + 0.5·1 = 1.5.
+        assert_eq!(
+            discounted_returns(&[1.0, 0.0, 2.0], 0.5),
+            vec![1.5, 1.0, 2.0]
+        );
+        assert!(discounted_returns(&[], 0.9).is_empty());
+    }
 
     #[test]
     fn gae_matches_hand_computed_example() {

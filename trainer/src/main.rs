@@ -53,13 +53,18 @@ struct Train {
     /// Episode budget of each behaviour-cloning stage.
     #[arg(long, default_value_t = BcConfig::default().stage_budget)]
     stage_budget: usize,
-    /// Discount of the choreographer (default: 0.5 for dense rewards, which are immediate;
-    /// 0.99 for sparse ones, which must reach back across the episode).
+    /// Discount of the choreographer [default: 0.5 for dense rewards, which are immediate;
+    /// 0.99 for sparse ones, which must reach back across the episode].
     #[arg(long)]
     gamma: Option<f64>,
-    /// Episode budget of the choreographer.
-    #[arg(long, default_value_t = A3cConfig::default().budget)]
-    choreographer_budget: usize,
+    /// Weight of the choreographer's self-imitation loss, which replays its own successful
+    /// episodes; 0 turns it off [default: 0 for dense rewards, 1 for sparse ones].
+    #[arg(long)]
+    self_imitation: Option<f64>,
+    /// Episode budget of the choreographer [default: 1500 for dense rewards, 2800 for
+    /// sparse ones].
+    #[arg(long)]
+    choreographer_budget: Option<usize>,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     #[arg(long, default_value_t = 100)]
     eval_every: usize,
@@ -157,16 +162,13 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         stage_budget: train.stage_budget,
         ..BcConfig::default()
     };
-    let gamma = train.gamma.unwrap_or(match train.reward {
-        Reward::Dense => 0.5,
-        Reward::Sparse => 0.99,
-    });
+    let defaults = A3cConfig::for_reward(train.reward);
     let a3c = A3cConfig {
-        gamma,
-        budget: train.choreographer_budget,
-        reward: train.reward,
+        gamma: train.gamma.unwrap_or(defaults.gamma),
+        budget: train.choreographer_budget.unwrap_or(defaults.budget),
+        self_imitation: train.self_imitation.unwrap_or(defaults.self_imitation),
         schedule: train.schedule,
-        ..A3cConfig::default()
+        ..defaults
     };
     let config = RunConfig {
         task: train.common.task,
