@@ -73,6 +73,13 @@ pub struct A3cConfig {
     /// where it would turn a failed episode's uniformly bad outcome into noise of both
     /// signs and make the early choices of a successful episode look bad.
     pub normalize_advantages: bool,
+    /// Exploration with persistence: in training, the arbiter keeps its previous choice
+    /// with this probability and samples a new one otherwise, so early exploration tries
+    /// whole stretches of a behaviour rather than a new one every step. It falls linearly
+    /// to 0 at half the budget, so the second half trains the per-step policy that is
+    /// deployed (which always takes the most likely behaviour). The policy gradient is
+    /// taken through the mixture actually sampled (0: off).
+    pub persistence: f64,
     /// Self-imitation (Oh et al., 2018): weight of the extra loss that replays the
     /// arbiter's own successful episodes, pushing it toward choices whose return beat the
     /// critic's estimate (0: off).
@@ -100,6 +107,7 @@ impl Default for A3cConfig {
             wrong_choice_penalty: 0.5,
             segment: 10,
             normalize_advantages: true,
+            persistence: 0.0,
             self_imitation: 0.0,
             self_imitation_buffer: 64,
         }
@@ -107,11 +115,20 @@ impl Default for A3cConfig {
 }
 
 impl A3cConfig {
+    /// The persistence of choreographer episode `index`: `persistence` at the start,
+    /// falling linearly to 0 at half the budget.
+    pub fn persistence_at(&self, index: usize) -> f64 {
+        let half = (self.budget / 2).max(1) as f64;
+        self.persistence * (1.0 - index as f64 / half).max(0.0)
+    }
+
     /// The defaults for `reward`, in one place. Dense (the `Default`): short horizon
     /// (γ = 0.5, its rewards are immediate), per-episode advantage normalisation. Sparse:
     /// γ = 0.99 (the reward must reach back across the episode), no normalisation, a lower
-    /// learning rate, self-imitation of the arbiter's own successes, and a budget that
-    /// keeps the run within 3,000 training episodes.
+    /// learning rate, a smaller entropy bonus (the deployed arbiter takes the most likely
+    /// behaviour, so the sampled one must not stay undecided), persistent exploration early
+    /// on, self-imitation of the arbiter's own successes, and a budget that keeps the run
+    /// within 3,000 episodes.
     pub fn for_reward(reward: Reward) -> A3cConfig {
         match reward {
             Reward::Dense => A3cConfig::default(),
@@ -120,6 +137,8 @@ impl A3cConfig {
                 gamma: 0.99,
                 learning_rate: 1e-3,
                 normalize_advantages: false,
+                entropy_coef: 0.001,
+                persistence: 0.75,
                 self_imitation: 1.0,
                 budget: 2800,
                 ..A3cConfig::default()
@@ -283,9 +302,13 @@ pub fn discounted_returns(rewards: &[f64], gamma: f64) -> Vec<f64> {
 }
 
 struct Trajectory {
+    /// The persistence this episode was sampled with.
+    persistence: f64,
     admissible: usize,
     inputs: Vec<Input>,
     choices: Vec<usize>,
+    /// Whether each choice could have come from persistence (it repeats the previous one).
+    repeats: Vec<bool>,
     rewards: Vec<f64>,
     success: bool,
 }
@@ -531,6 +554,7 @@ fn worker_loop(
             task,
             expert,
             config,
+            config.persistence_at(index),
             episode_seed,
             &mut rng,
         )?;
@@ -627,12 +651,14 @@ fn worker_loop(
 }
 
 /// Runs one episode with the arbiter sampling behaviours; the heads act deterministically.
+#[allow(clippy::too_many_arguments)]
 fn rollout(
     model: &Model,
     env: &mut FetchEnv,
     task: Task,
     expert: &Expert,
     config: &A3cConfig,
+    persistence: f64,
     seed: u64,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Trajectory, f64), String> {
@@ -644,9 +670,11 @@ fn rollout(
     env_time += timer.elapsed().as_secs_f64();
     let (mut h, mut c) = Model::zero_state().map_err(err)?;
     let mut traj = Trajectory {
+        persistence,
         admissible: 0,
         inputs: Vec::new(),
         choices: Vec::new(),
+        repeats: Vec::new(),
         rewards: Vec::new(),
         success: false,
     };
@@ -665,16 +693,27 @@ fn rollout(
             let probs = candle_nn::ops::softmax(&logits, D::Minus1)
                 .and_then(|p| p.flatten_all()?.to_vec1::<f32>())
                 .map_err(err)?;
-            let u: f32 = rng.random();
-            let mut acc = 0.0;
+            let previous = traj.choices.last().copied();
+            let keep = match previous {
+                Some(_) if persistence > 0.0 => rng.random::<f64>() < persistence,
+                _ => false,
+            };
             let mut choice = N_BEHAVIOURS - 1;
-            for (k, p) in probs.iter().enumerate() {
-                acc += p;
-                if u < acc {
-                    choice = k;
-                    break;
+            match previous {
+                Some(p) if keep => choice = p,
+                _ => {
+                    let u: f32 = rng.random();
+                    let mut acc = 0.0;
+                    for (k, p) in probs.iter().enumerate() {
+                        acc += p;
+                        if u < acc {
+                            choice = k;
+                            break;
+                        }
+                    }
                 }
             }
+            traj.repeats.push(previous == Some(choice));
             let behaviour = Behaviour::from_index(choice).ok_or("bad behaviour index")?;
             let penalty = match config.reward {
                 Reward::Dense if !expert.precondition(behaviour, &input) => {
@@ -750,6 +789,23 @@ fn chosen_log_probs(logits: &Tensor, choices: &[usize]) -> candle_core::Result<T
     let n = choices.len();
     let choices = Tensor::from_vec(choices, (n, 1), &Device::Cpu)?;
     log_probs.gather(&choices, 1)?.flatten_all()
+}
+
+/// Log-probabilities of the chosen behaviours under the persistent exploration policy
+/// κ·[a = previous] + (1 − κ)·π(a|s), κ = `persistence`.
+fn persistent_log_probs(
+    logits: &Tensor,
+    choices: &[usize],
+    repeats: &[bool],
+    persistence: f64,
+) -> candle_core::Result<Tensor> {
+    let probs = chosen_log_probs(logits, choices)?.exp()?;
+    let kept: Vec<f32> = repeats
+        .iter()
+        .map(|r| if *r { persistence as f32 } else { 0.0 })
+        .collect();
+    let kept = Tensor::from_vec(kept, repeats.len(), &Device::Cpu)?;
+    kept.add(&(probs * (1.0 - persistence))?)?.log()
 }
 
 /// Applies `grads` through the shared optimiser, unless a stop has been decided: then the
@@ -863,7 +919,16 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
             let seg_adv = to_tensor(&adv[start..end])?;
             let seg_ret = to_tensor(&returns[start..end])?;
             let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
-            let chosen = chosen_log_probs(&logits, &traj.choices[start..end])?;
+            let chosen = if traj.persistence > 0.0 {
+                persistent_log_probs(
+                    &logits,
+                    &traj.choices[start..end],
+                    &traj.repeats[start..end],
+                    traj.persistence,
+                )?
+            } else {
+                chosen_log_probs(&logits, &traj.choices[start..end])?
+            };
             let entropy = log_probs.exp()?.mul(&log_probs)?.sum(1)?.neg()?;
             let policy_loss = chosen.mul(&seg_adv)?.neg()?.mean_all()?;
             let value_loss = values.sub(&seg_ret)?.sqr()?.mean_all()?;
@@ -947,6 +1012,22 @@ mod tests {
         let short = tensor.narrow(0, 0, 4).expect("narrow");
         assert!(restore_success_inputs(&mut restored, Some(&short)).is_err());
         assert!(success_inputs(&[]).expect("empty").is_none());
+    }
+
+    #[test]
+    fn persistent_log_probs_mix_the_kept_choice_into_the_policy() {
+        // π = softmax(0, ln 3, 0) = (0.2, 0.6, 0.2); κ = 0.5.
+        let logits = Tensor::new(
+            &[[0.0f32, 3f32.ln(), 0.0], [0.0, 3f32.ln(), 0.0]],
+            &Device::Cpu,
+        )
+        .expect("logits");
+        let got = persistent_log_probs(&logits, &[1, 2], &[true, false], 0.5)
+            .and_then(|t| t.to_vec1::<f32>())
+            .expect("log probs");
+        // Kept choice: 0.5 + 0.5·0.6 = 0.8; a fresh one: 0.5·0.2 = 0.1.
+        assert!((got[0] - 0.8f32.ln()).abs() < 1e-6, "{got:?}");
+        assert!((got[1] - 0.1f32.ln()).abs() < 1e-6, "{got:?}");
     }
 
     #[test]

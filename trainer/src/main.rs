@@ -61,6 +61,10 @@ struct Train {
     /// episodes; 0 turns it off [default: 0 for dense rewards, 1 for sparse ones].
     #[arg(long)]
     self_imitation: Option<f64>,
+    /// Probability that the choreographer's exploration keeps its previous choice, falling
+    /// to 0 at half its budget [default: 0 for dense rewards, 0.75 for sparse ones].
+    #[arg(long)]
+    persistence: Option<f64>,
     /// Episode budget of the choreographer [default: 1500 for dense rewards, 2800 for
     /// sparse ones].
     #[arg(long)]
@@ -168,6 +172,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         budget: train.choreographer_budget.unwrap_or(defaults.budget),
         self_imitation: train.self_imitation.unwrap_or(defaults.self_imitation),
         schedule: train.schedule,
+        persistence: train.persistence.unwrap_or(defaults.persistence),
         ..defaults
     };
     let config = RunConfig {

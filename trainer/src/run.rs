@@ -414,10 +414,13 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         } else {
             let choreo_eval = |model: &Model| -> Result<f64, String> {
                 let (_, blob) = blob_of(model, ModelKind::Deployed, config, Precision::F32)?;
-                Ok(
-                    timed_eval(&blob, Sequencing::Arbiter, config.periodic_eval_episodes, 1)?
-                        .success_rate,
-                )
+                Ok(timed_eval(
+                    &blob,
+                    Sequencing::Arbiter,
+                    config.periodic_eval_episodes,
+                    config.threads,
+                )?
+                .success_rate)
             };
             let mut a3c_config = config.a3c.clone();
             a3c_config.reward = config.reward;
