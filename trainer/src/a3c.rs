@@ -845,13 +845,7 @@ fn self_imitation_step(
             .mean_all()?;
         let value_loss = (gap.sqr()?.mean_all()? * 0.5)?;
         let loss = (policy_loss.add(&(value_loss * config.value_coef)?)? * config.self_imitation)?;
-        let mut grads = loss.backward()?;
-        clip_grad_norm(
-            &mut grads,
-            &model.part_vars(Part::Arbiter),
-            config.grad_clip,
-        )?;
-        Ok(grads)
+        arbiter_grads(model, &loss, config.grad_clip)
     })()
     .map_err(err)?;
     apply(shared, &grads)?;
@@ -935,15 +929,9 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
             let loss = policy_loss
                 .add(&(value_loss * config.value_coef)?)?
                 .sub(&(entropy.mean_all()? * config.entropy_coef)?)?;
-            let mut grads = loss.backward()?;
-            clip_grad_norm(
-                &mut grads,
-                &model.part_vars(Part::Arbiter),
-                config.grad_clip,
-            )?;
             Ok((
                 loss.to_scalar::<f32>()?,
-                grads,
+                arbiter_grads(model, &loss, config.grad_clip)?,
                 h_end.detach(),
                 c_end.detach(),
             ))
@@ -958,6 +946,17 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
         start = end;
     }
     Ok(total)
+}
+
+/// The gradients of `loss`, those of the arbiter clipped to a global norm of `grad_clip`.
+fn arbiter_grads(
+    model: &Model,
+    loss: &Tensor,
+    grad_clip: f64,
+) -> candle_core::Result<candle_core::backprop::GradStore> {
+    let mut grads = loss.backward()?;
+    clip_grad_norm(&mut grads, &model.part_vars(Part::Arbiter), grad_clip)?;
+    Ok(grads)
 }
 
 /// Scales the gradients of `vars` so their global L2 norm is at most `max_norm`.

@@ -247,19 +247,28 @@ fn candle_err(e: candle_core::Error) -> String {
     e.to_string()
 }
 
+/// What every behaviour-cloning trainer is built from.
+#[derive(Clone)]
+pub struct BcSetup<'a> {
+    pub scene: &'a Scene,
+    pub task: Task,
+    pub strategy: Strategy,
+    pub config: BcConfig,
+    pub expert: Expert,
+    pub seed: u64,
+}
+
 impl BcTrainer {
     /// A trainer around `model` with empty datasets and logs.
-    #[allow(clippy::too_many_arguments)]
-    fn with_model(
-        scene: &Scene,
-        task: Task,
-        strategy: Strategy,
-        config: BcConfig,
-        expert: Expert,
-        seed: u64,
-        model: Model,
-        rng: ChaCha8Rng,
-    ) -> Result<BcTrainer, String> {
+    fn with_model(setup: BcSetup, model: Model, rng: ChaCha8Rng) -> Result<BcTrainer, String> {
+        let BcSetup {
+            scene,
+            task,
+            strategy,
+            config,
+            expert,
+            seed,
+        } = setup;
         let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)
             .map_err(|e| e.to_string())?;
         Ok(BcTrainer {
@@ -283,29 +292,14 @@ impl BcTrainer {
     }
 
     /// Runs the warm-up expert episodes and initialises the model.
-    pub fn new(
-        scene: &Scene,
-        task: Task,
-        strategy: Strategy,
-        config: BcConfig,
-        expert: Expert,
-        seed: u64,
-    ) -> Result<BcTrainer, String> {
+    pub fn new(setup: BcSetup) -> Result<BcTrainer, String> {
+        let seed = setup.seed;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         // The model is re-created after warm-up with the measured normaliser; the draw
         // order stays fixed so the run is reproducible.
         let placeholder = Model::new(&mut ChaCha8Rng::seed_from_u64(seed), &[0.0; 28], &[1.0; 28])
             .map_err(candle_err)?;
-        let mut trainer = BcTrainer::with_model(
-            scene,
-            task,
-            strategy,
-            config,
-            expert,
-            seed,
-            placeholder,
-            ChaCha8Rng::seed_from_u64(0),
-        )?;
+        let mut trainer = BcTrainer::with_model(setup, placeholder, ChaCha8Rng::seed_from_u64(0))?;
         for _ in 0..trainer.config.warmup_episodes {
             trainer.episode(None)?;
         }
@@ -325,22 +319,16 @@ impl BcTrainer {
     /// A trainer whose behaviours were learnt by an earlier run (`trainer choreographer
     /// --from`): the model comes from `checkpoint`, and `stages` records the earlier run's
     /// episodes so budgets keep counting them.
-    #[allow(clippy::too_many_arguments)]
     pub fn from_checkpoint(
-        scene: &Scene,
-        task: Task,
-        strategy: Strategy,
-        config: BcConfig,
-        expert: Expert,
-        seed: u64,
+        setup: BcSetup,
         checkpoint: &export::Checkpoint,
         stages: Vec<StageResult>,
     ) -> Result<BcTrainer, String> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(setup.seed);
         let mut model = Model::new(&mut rng, &[0.0; 28], &[1.0; 28]).map_err(candle_err)?;
         model.load_checkpoint(checkpoint).map_err(candle_err)?;
-        let mut trainer =
-            BcTrainer::with_model(scene, task, strategy, config, expert, seed, model, rng)?;
+        let strategy = setup.strategy;
+        let mut trainer = BcTrainer::with_model(setup, model, rng)?;
         trainer.episodes_used = stages.iter().map(|s| s.episodes).sum();
         trainer.learnt = strategy.stages().to_vec();
         trainer.stages = stages;
@@ -491,29 +479,14 @@ impl BcTrainer {
 
     /// A trainer continuing from a resume checkpoint: `model` and `tensors` hold its
     /// weights and datasets, `stage_adam` the optimiser of the stage it was taken in.
-    #[allow(clippy::too_many_arguments)]
     pub fn restore(
-        scene: &Scene,
-        task: Task,
-        strategy: Strategy,
-        config: BcConfig,
-        expert: Expert,
-        seed: u64,
+        setup: BcSetup,
         model: Model,
         progress: &BcProgress,
         tensors: &crate::resume::Tensors,
         stage_adam: Option<AdamState>,
     ) -> Result<BcTrainer, String> {
-        let mut trainer = BcTrainer::with_model(
-            scene,
-            task,
-            strategy,
-            config,
-            expert,
-            seed,
-            model,
-            progress.rng.clone(),
-        )?;
+        let mut trainer = BcTrainer::with_model(setup, model, progress.rng.clone())?;
         for head in Head::ALL {
             let (Some(inputs), Some(labels)) = (
                 tensors.get(&format!("data.{}.inputs", head.name())),

@@ -12,7 +12,7 @@ use serde::Serialize;
 use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Scene, Task};
 
-use crate::bc::{BcConfig, BcHooks, BcTrainer, Strategy};
+use crate::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, Strategy};
 use crate::evaluate::{Sequencing, evaluate_blob};
 use crate::expert::{Expert, ExpertConfig};
 use crate::model::{Model, OBS_CLIP};
@@ -76,7 +76,14 @@ pub fn compare(
                 )?
                 .success_rate)
             };
-            let mut trainer = BcTrainer::new(&scene, task, strategy, bc.clone(), expert, seed)?;
+            let mut trainer = BcTrainer::new(BcSetup {
+                scene: &scene,
+                task,
+                strategy,
+                config: bc.clone(),
+                expert,
+                seed,
+            })?;
             trainer.train(&BcHooks::eval(eval_every, &hook))?;
             let b = blob(&trainer.model)?;
             let final_success = evaluate_blob(

@@ -13,7 +13,9 @@ use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Scene, Task};
 
 use crate::a3c::{self, A3cConfig, A3cHooks, ChoreoProgress, Reward};
-use crate::bc::{BcConfig, BcHooks, BcProgress, BcTrainer, StageCursor, StageResult, Strategy};
+use crate::bc::{
+    BcConfig, BcHooks, BcProgress, BcSetup, BcTrainer, StageCursor, StageResult, Strategy,
+};
 use crate::evaluate::{EvalReport, Sequencing, evaluate_blob};
 use crate::expert::{Expert, ExpertConfig};
 use crate::model::{Model, OBS_CLIP};
@@ -272,6 +274,14 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         Some(dir) => Some(earlier_behaviours(dir)?),
         None => None,
     };
+    let setup = BcSetup {
+        scene: &scene,
+        task: config.task,
+        strategy: config.strategy,
+        config: config.bc.clone(),
+        expert,
+        seed: config.seed,
+    };
     let mut bc = match (&snapshot, &earlier) {
         (Some(snapshot), _) => {
             let stage_adam = match snapshot.progress.bc.stage {
@@ -279,36 +289,17 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
                 None => None,
             };
             BcTrainer::restore(
-                &scene,
-                config.task,
-                config.strategy,
-                config.bc.clone(),
-                expert,
-                config.seed,
+                setup,
                 Model::from_named(&snapshot.tensors)?,
                 &snapshot.progress.bc,
                 &snapshot.tensors,
                 stage_adam,
             )?
         }
-        (None, Some((checkpoint, stages))) => BcTrainer::from_checkpoint(
-            &scene,
-            config.task,
-            config.strategy,
-            config.bc.clone(),
-            expert,
-            config.seed,
-            checkpoint,
-            stages.clone(),
-        )?,
-        (None, None) => BcTrainer::new(
-            &scene,
-            config.task,
-            config.strategy,
-            config.bc.clone(),
-            expert,
-            config.seed,
-        )?,
+        (None, Some((checkpoint, stages))) => {
+            BcTrainer::from_checkpoint(setup, checkpoint, stages.clone())?
+        }
+        (None, None) => BcTrainer::new(setup)?,
     };
     let bc_eval = |model: &Model, head: Head| -> Result<f64, String> {
         let (kind, sequencing) = match head {

@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim_harness::{Object, Scene, Task};
 use trainer::a3c::{self, A3cConfig, A3cHooks};
-use trainer::bc::{BcConfig, BcHooks, BcTrainer, Strategy};
+use trainer::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, Strategy};
 use trainer::expert::{Expert, ExpertConfig};
 use trainer::model::{self, Model};
 
@@ -91,14 +91,14 @@ fn candle_forward_matches_policy_core_f32_within_1e5() {
 #[test]
 fn behaviour_cloning_learns_approach_and_freezing_keeps_features_bit_identical() {
     let (scene, expert) = scene_and_expert();
-    let mut bc = BcTrainer::new(
-        &scene,
-        Task::Rotated,
-        Strategy::SeparateFreeze,
-        small_bc(),
+    let mut bc = BcTrainer::new(BcSetup {
+        scene: &scene,
+        task: Task::Rotated,
+        strategy: Strategy::SeparateFreeze,
+        config: small_bc(),
         expert,
-        5,
-    )
+        seed: 5,
+    })
     .expect("bc");
     bc.train_stage(Head::Approach, &BcHooks::none())
         .expect("approach");
@@ -143,8 +143,15 @@ fn without_freezing_later_stages_update_the_features() {
         stage_budget: 8,
         ..small_bc()
     };
-    let mut bc =
-        BcTrainer::new(&scene, Task::Rotated, Strategy::Separate, config, expert, 5).expect("bc");
+    let mut bc = BcTrainer::new(BcSetup {
+        scene: &scene,
+        task: Task::Rotated,
+        strategy: Strategy::Separate,
+        config,
+        expert,
+        seed: 5,
+    })
+    .expect("bc");
     bc.train_stage(Head::Approach, &BcHooks::none())
         .expect("approach");
     let before = bc.model.snapshot(Part::Features).expect("snapshot");
@@ -161,14 +168,14 @@ fn same_seed_with_one_thread_gives_identical_weights() {
             stage_budget: 6,
             ..small_bc()
         };
-        let mut bc = BcTrainer::new(
-            &scene,
-            Task::Rotated,
-            Strategy::SeparateFreeze,
+        let mut bc = BcTrainer::new(BcSetup {
+            scene: &scene,
+            task: Task::Rotated,
+            strategy: Strategy::SeparateFreeze,
             config,
             expert,
-            11,
-        )
+            seed: 11,
+        })
         .expect("bc");
         bc.train(&BcHooks::none()).expect("train");
         let a3c_config = A3cConfig {
