@@ -782,9 +782,8 @@ fn lstm_sequence(
     Ok((Tensor::cat(&hs, 0)?, h, c))
 }
 
-/// Log-probabilities of the chosen behaviours, one per row of `logits`.
-fn chosen_log_probs(logits: &Tensor, choices: &[usize]) -> candle_core::Result<Tensor> {
-    let log_probs = candle_nn::ops::log_softmax(logits, D::Minus1)?;
+/// The chosen behaviours' entries of `log_probs` (log-softmax rows, one per decision).
+fn chosen_log_probs(log_probs: &Tensor, choices: &[usize]) -> candle_core::Result<Tensor> {
     let choices: Vec<u32> = choices.iter().map(|c| *c as u32).collect();
     let n = choices.len();
     let choices = Tensor::from_vec(choices, (n, 1), &Device::Cpu)?;
@@ -794,12 +793,12 @@ fn chosen_log_probs(logits: &Tensor, choices: &[usize]) -> candle_core::Result<T
 /// Log-probabilities of the chosen behaviours under the persistent exploration policy
 /// κ·[a = previous] + (1 − κ)·π(a|s), κ = `persistence`.
 fn persistent_log_probs(
-    logits: &Tensor,
+    log_probs: &Tensor,
     choices: &[usize],
     repeats: &[bool],
     persistence: f64,
 ) -> candle_core::Result<Tensor> {
-    let probs = chosen_log_probs(logits, choices)?.exp()?;
+    let probs = chosen_log_probs(log_probs, choices)?.exp()?;
     let kept: Vec<f32> = repeats
         .iter()
         .map(|r| if *r { persistence as f32 } else { 0.0 })
@@ -839,7 +838,8 @@ fn self_imitation_step(
         let returns: Vec<f32> = stored.returns.iter().map(|r| *r as f32).collect();
         let returns = Tensor::from_vec(returns, stored.returns.len(), &Device::Cpu)?;
         let gap = returns.sub(&values.flatten_all()?)?.relu()?;
-        let policy_loss = chosen_log_probs(&logits, &stored.choices)?
+        let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+        let policy_loss = chosen_log_probs(&log_probs, &stored.choices)?
             .mul(&gap.detach())?
             .neg()?
             .mean_all()?;
@@ -915,13 +915,13 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32,
             let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
             let chosen = if traj.persistence > 0.0 {
                 persistent_log_probs(
-                    &logits,
+                    &log_probs,
                     &traj.choices[start..end],
                     &traj.repeats[start..end],
                     traj.persistence,
                 )?
             } else {
-                chosen_log_probs(&logits, &traj.choices[start..end])?
+                chosen_log_probs(&log_probs, &traj.choices[start..end])?
             };
             let entropy = log_probs.exp()?.mul(&log_probs)?.sum(1)?.neg()?;
             let policy_loss = chosen.mul(&seg_adv)?.neg()?.mean_all()?;
@@ -1021,7 +1021,8 @@ mod tests {
             &Device::Cpu,
         )
         .expect("logits");
-        let got = persistent_log_probs(&logits, &[1, 2], &[true, false], 0.5)
+        let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1).expect("log-softmax");
+        let got = persistent_log_probs(&log_probs, &[1, 2], &[true, false], 0.5)
             .and_then(|t| t.to_vec1::<f32>())
             .expect("log probs");
         // Kept choice: 0.5 + 0.5·0.6 = 0.8; a fresh one: 0.5·0.2 = 0.1.
