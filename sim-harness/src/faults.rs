@@ -20,6 +20,7 @@ use crate::layout::{ACTION_GRIPPER, OBS_LEN, POLICY_ACTION_LEN, POLICY_INPUT_LEN
 use crate::link::{ControllerSpec, LinkError, LinkOptions, LinkStats, Outcome, PolicyLink};
 use crate::rollout::{Controller, EpisodeResult, run_episode};
 use crate::scene::Scene;
+use crate::seeds::Stream;
 
 /// Errors of closed-loop runs, parity and sweeps.
 #[derive(Debug, thiserror::Error)]
@@ -115,10 +116,7 @@ fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// Seed of episode `seed`'s fault draws.
-pub fn episode_fault_seed(fault_seed: u64, seed: u64) -> u64 {
-    fault_seed ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17)
-}
+pub use crate::seeds::episode_fault_seed;
 
 /// A [`Controller`] over a link: noise before it, added latency after it, the safe action
 /// whenever it gives none, and a [`Trace`].
@@ -174,7 +172,7 @@ impl<'l> LinkedController<'l> {
 
 impl Controller for LinkedController<'_> {
     fn reset(&mut self) {
-        self.rng = ChaCha8Rng::seed_from_u64(self.fault_seed ^ 0x006E_6F69_7365);
+        self.rng = ChaCha8Rng::seed_from_u64(Stream::ObservationNoise.of(self.fault_seed));
         self.queue.clear();
         self.last_applied = policy_core::SAFE_ACTION;
         self.trace = Trace::default();
@@ -348,11 +346,9 @@ fn add_counters(mut a: Counters, b: &Counters) -> Counters {
     a
 }
 
-/// The seeds of episodes `0..n` of a run seeded `seed` (shared by parity and sweeps so the
-/// same `--seed` means the same episodes).
+/// The seeds of episodes `0..n` of a harness run ([`crate::seeds::harness_episode_seeds`]).
 pub fn episode_seeds(seed: u64, n: usize) -> Vec<u64> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..n).map(|_| rng.random()).collect()
+    crate::seeds::harness_episode_seeds(seed, n)
 }
 
 /// A fault type swept by `sim-harness faults`.

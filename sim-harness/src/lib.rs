@@ -13,6 +13,7 @@ pub mod parity;
 pub mod rollout;
 pub mod scenario;
 pub mod scene;
+pub mod seeds;
 
 pub use env::{FetchEnv, InitialConditions, Observation, RewardKind, SimFault, Step, Task};
 pub use error::SimError;

@@ -20,11 +20,12 @@ use firmware::Firmware;
 use firmware::frame::{
     self, Counters, Frame, Identity, MAX_FRAME, NackReason, Payload, Split, Splitter, Status,
 };
-use policy_core::{Policy, PolicyState};
+use policy_core::Policy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
+use crate::rollout::{Controller as _, PolicyController, Sequencing};
 
 /// Where the policy runs.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -306,18 +307,17 @@ pub trait PolicyLink {
     }
 }
 
-/// policy-core called directly.
+/// policy-core called directly, through the one adapter
+/// ([`PolicyController`](crate::rollout::PolicyController)).
 pub struct InprocLink<'a> {
-    policy: Policy<'a>,
-    state: PolicyState,
+    controller: PolicyController<'a>,
     stats: LinkStats,
 }
 
 impl<'a> InprocLink<'a> {
     pub fn new(policy: Policy<'a>) -> Self {
         InprocLink {
-            policy,
-            state: PolicyState::new(),
+            controller: PolicyController::new(policy, Sequencing::Arbiter),
             stats: LinkStats::default(),
         }
     }
@@ -325,31 +325,26 @@ impl<'a> InprocLink<'a> {
 
 impl PolicyLink for InprocLink<'_> {
     fn begin_episode(&mut self, _fault_seed: u64) -> Result<(), LinkError> {
-        self.state.reset();
+        self.controller.reset();
         Ok(())
     }
 
     fn step(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> Reply {
         self.stats.steps += 1;
-        match self.policy.step(&mut self.state, input) {
-            Ok(out) => {
-                self.stats.ok += 1;
-                let behaviour = out.behaviour.and_then(|b| u8::try_from(b.index()).ok());
-                Reply {
-                    action: Some(out.action),
-                    behaviour,
-                    outcome: Outcome::Ok,
-                }
-            }
-            Err(_) => {
-                self.stats.firmware_safe += 1;
-                let action = Some(self.state.safe_action());
-                Reply {
-                    action,
-                    behaviour: None,
-                    outcome: Outcome::FirmwareSafe(Status::Refused),
-                }
-            }
+        let step = self.controller.step(input);
+        if step.refused {
+            self.stats.firmware_safe += 1;
+            return Reply {
+                action: Some(step.action),
+                behaviour: None,
+                outcome: Outcome::FirmwareSafe(Status::Refused),
+            };
+        }
+        self.stats.ok += 1;
+        Reply {
+            action: Some(step.action),
+            behaviour: step.behaviour.and_then(|b| u8::try_from(b.index()).ok()),
+            outcome: Outcome::Ok,
         }
     }
 

@@ -4,6 +4,9 @@
 //! Episode `i` of a run always uses seed `episode_seeds[i]`, whichever thread runs it, so
 //! results do not depend on the thread count.
 
+use policy_core::arch::{Behaviour, Head};
+use policy_core::{Policy, PolicyState};
+
 use crate::env::{FetchEnv, InitialConditions, RewardKind, Task};
 use crate::error::SimError;
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
@@ -20,6 +23,108 @@ pub trait Controller {
 impl<F: FnMut(&[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN]> Controller for F {
     fn act(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN] {
         self(input)
+    }
+}
+
+/// Which head drives the robot when a [`PolicyController`] steps.
+#[derive(Clone, Copy)]
+pub enum Sequencing<'a> {
+    /// The blob's learnt arbiter (deployed models).
+    Arbiter,
+    /// One head for the whole episode (end-to-end models).
+    Head(Head),
+    /// An outside rule picks the head from the policy input (for example the expert's
+    /// phase logic, to judge behaviours before a choreographer exists).
+    Selector(&'a (dyn Fn(&[f32; POLICY_INPUT_LEN]) -> Head + Sync)),
+}
+
+impl std::fmt::Debug for Sequencing<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Sequencing::Arbiter => f.write_str("Arbiter"),
+            Sequencing::Head(head) => f.debug_tuple("Head").field(head).finish(),
+            Sequencing::Selector(_) => f.write_str("Selector"),
+        }
+    }
+}
+
+/// What one [`PolicyController::step`] produced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PolicyStep {
+    pub action: [f32; POLICY_ACTION_LEN],
+    /// The arbiter's choice, when the arbiter ran and policy-core accepted the input.
+    pub behaviour: Option<Behaviour>,
+    /// The arbiter's probability of `behaviour`.
+    pub probability: Option<f32>,
+    /// policy-core refused the input (for example a non-finite observation); `action` is
+    /// then the state's safe action.
+    pub refused: bool,
+}
+
+/// The one [`Controller`] over policy-core: a decoded blob, its recurrent state and a
+/// [`Sequencing`]. Evaluation, parity and the in-process link all drive the policy
+/// through it, so they measure exactly what ships.
+pub struct PolicyController<'a> {
+    policy: Policy<'a>,
+    state: PolicyState,
+    sequencing: Sequencing<'a>,
+    /// Steps whose input policy-core refused (the safe action was sent instead).
+    pub refused_steps: usize,
+}
+
+impl<'a> PolicyController<'a> {
+    pub fn new(policy: Policy<'a>, sequencing: Sequencing<'a>) -> Self {
+        PolicyController {
+            policy,
+            state: PolicyState::new(),
+            sequencing,
+            refused_steps: 0,
+        }
+    }
+
+    /// One control step, with the behaviour the arbiter chose.
+    pub fn step(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> PolicyStep {
+        let out = match self.sequencing {
+            Sequencing::Arbiter => self.policy.step(&mut self.state, input).map(|o| {
+                let chosen = o.behaviour.map(|b| o.probabilities[b.index()]);
+                (o.action, o.behaviour, chosen)
+            }),
+            Sequencing::Head(head) => self
+                .policy
+                .head_action(head, input, None)
+                .map(|o| (o.action, None, None)),
+            Sequencing::Selector(select) => self
+                .policy
+                .head_action(select(input), input, None)
+                .map(|o| (o.action, None, None)),
+        };
+        match out {
+            Ok((action, behaviour, probability)) => PolicyStep {
+                action,
+                behaviour,
+                probability,
+                refused: false,
+            },
+            Err(_) => {
+                self.refused_steps += 1;
+                PolicyStep {
+                    action: self.state.safe_action(),
+                    behaviour: None,
+                    probability: None,
+                    refused: true,
+                }
+            }
+        }
+    }
+}
+
+impl Controller for PolicyController<'_> {
+    fn reset(&mut self) {
+        self.state.reset();
+    }
+
+    fn act(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN] {
+        self.step(input).action
     }
 }
 

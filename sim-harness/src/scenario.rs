@@ -5,7 +5,6 @@
 //! is the reset observation, then one line per step. Numbers are printed as the shortest
 //! decimal that reads back to the same f64.
 
-use std::io::Write;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -168,29 +167,14 @@ pub fn write_jsonl(path: &Path, lines: &[ReplayLine]) -> Result<(), SimError> {
     write_atomically(path, &text)
 }
 
-/// Writes `bytes` to a temporary sibling of `path`, syncs it, and renames it into place, so
-/// a reader never sees a partial file and a failure leaves nothing behind.
+/// Writes `bytes` to `path` atomically ([`atomic_file::write`], the workspace's one
+/// atomic write).
+///
+/// # Errors
+/// [`SimError::Io`] naming `path`.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
-    let io = |source| SimError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let name = path
-        .file_name()
-        .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
-    let tmp = path.with_file_name(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    atomic_file::write(path, bytes).map_err(|e| SimError::Io {
+        path: e.path,
+        source: e.source,
+    })
 }

@@ -20,7 +20,7 @@ use crate::expert::{Expert, Input};
 use crate::model::{self, Model};
 use crate::optim::ResumableAdamW;
 use crate::resume::{Snapshot, Tensors};
-use crate::stats::episode_seed;
+use sim_harness::seeds::{Stream, episode_seed, train_episode_seed};
 
 /// The paper's two reward conditions (section IV).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -393,7 +393,7 @@ impl Shared<'_> {
 
 /// The generator of `worker` in a fresh run.
 fn worker_rng(seed: u64, worker: usize) -> ChaCha8Rng {
-    ChaCha8Rng::seed_from_u64(episode_seed(seed ^ 0xA3C0, worker as u64))
+    ChaCha8Rng::seed_from_u64(episode_seed(Stream::A3cWorker.of(seed), worker as u64))
 }
 
 /// Trains the arbiter of `model` in place. Episode seeds continue the run's training
@@ -547,7 +547,7 @@ fn worker_loop(
         if index >= config.budget {
             break;
         }
-        let episode_seed = crate::bc::BcTrainer::train_seed(seed, first_episode + index);
+        let episode_seed = train_episode_seed(seed, first_episode + index);
         let (trajectory, t_env) = rollout(
             shared.model,
             &mut env,

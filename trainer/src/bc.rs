@@ -19,7 +19,7 @@ use sim_harness::{FetchEnv, Scene, Task};
 use crate::expert::{Action, Expert, Input};
 use crate::model::{self, Model};
 use crate::optim::{AdamState, ResumableAdamW};
-use crate::stats::episode_seed;
+use sim_harness::seeds::train_episode_seed;
 
 /// The five strategies of the paper's Table I.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -335,11 +335,6 @@ impl BcTrainer {
         Ok(trainer)
     }
 
-    /// Seed of training episode `i` (even indices; evaluation uses odd ones).
-    pub fn train_seed(seed: u64, i: usize) -> u64 {
-        episode_seed(seed, 2 * i as u64)
-    }
-
     /// Trains every stage of the strategy that is not learnt yet.
     pub fn train(&mut self, hooks: &BcHooks) -> Result<(), String> {
         for &head in self.strategy.stages() {
@@ -566,7 +561,7 @@ impl BcTrainer {
     /// One training episode; `stage` None is a pure expert (warm-up) episode. Returns
     /// whether the stage's behaviour completed.
     fn episode(&mut self, stage: Option<Head>) -> Result<bool, String> {
-        let seed = BcTrainer::train_seed(self.seed, self.episodes_used);
+        let seed = train_episode_seed(self.seed, self.episodes_used);
         self.episodes_used += 1;
         let timer = std::time::Instant::now();
         self.env.reseed(seed);

@@ -9,7 +9,6 @@ use std::path::Path;
 use export::{Meta, Precision};
 use policy_core::arch::{Head, ModelKind};
 use serde::Serialize;
-use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Scene, Task};
 
 use crate::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, Strategy};
@@ -133,7 +132,7 @@ fn write_outputs(
             r.strategy, r.seed, r.train_episodes, r.final_success
         );
     }
-    write_atomically(&out.join("compare.csv"), csv.as_bytes()).map_err(|e| e.to_string())?;
+    atomic_file::write(&out.join("compare.csv"), csv.as_bytes()).map_err(|e| e.to_string())?;
     let mut table = String::from(
         "| strategy | seeds | mean training episodes | mean final success | min | max |\n|---|---|---|---|---|---|\n",
     );
@@ -167,12 +166,12 @@ fn write_outputs(
             points: mine[0].curve.iter().map(|(e, s)| (*e as f64, *s)).collect(),
         });
     }
-    write_atomically(&out.join("compare.md"), table.as_bytes()).map_err(|e| e.to_string())?;
+    atomic_file::write(&out.join("compare.md"), table.as_bytes()).map_err(|e| e.to_string())?;
     let title = format!(
         "{} / {}: BC strategies, expert-sequenced success",
         task.name(),
         object.name()
     );
     let svg = line_plot(&title, "training episodes", "success rate", &series);
-    write_atomically(&out.join("plots/compare.svg"), svg.as_bytes()).map_err(|e| e.to_string())
+    atomic_file::write(&out.join("plots/compare.svg"), svg.as_bytes()).map_err(|e| e.to_string())
 }

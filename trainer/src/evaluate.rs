@@ -1,14 +1,15 @@
 //! Evaluation through the deployable path: the model is encoded to a blob and run by
 //! policy-core, so what is measured is what ships.
 
+use policy_core::Policy;
 use policy_core::arch::Head;
-use policy_core::{Policy, PolicyState};
 use serde::Serialize;
-use sim_harness::rollout::{self, Controller, EpisodeResult};
+use sim_harness::rollout::{self, EpisodeResult, PolicyController};
 use sim_harness::{Scene, Task};
 
 use crate::expert::Expert;
-use crate::stats::{episode_seed, wilson95};
+use crate::stats::wilson95;
+use sim_harness::seeds::eval_episode_seed;
 
 /// How the evaluated policy chooses which head acts.
 #[derive(Clone, Copy, Debug)]
@@ -19,53 +20,6 @@ pub enum Sequencing {
     Head(Head),
     /// The expert's phase logic picks the head (behaviours before the choreographer).
     Expert(Expert),
-}
-
-/// A [`Controller`] over a policy-core blob.
-pub struct BlobController<'a> {
-    policy: Policy<'a>,
-    state: PolicyState,
-    sequencing: Sequencing,
-    /// Steps whose output was refused by policy-core (the safe action was sent instead).
-    pub refused_steps: usize,
-}
-
-impl<'a> BlobController<'a> {
-    pub fn new(policy: Policy<'a>, sequencing: Sequencing) -> Self {
-        BlobController {
-            policy,
-            state: PolicyState::new(),
-            sequencing,
-            refused_steps: 0,
-        }
-    }
-}
-
-impl Controller for BlobController<'_> {
-    fn reset(&mut self) {
-        self.state.reset();
-    }
-
-    fn act(&mut self, input: &[f32; 28]) -> [f32; 5] {
-        let out = match self.sequencing {
-            Sequencing::Arbiter => self.policy.step(&mut self.state, input).map(|o| o.action),
-            Sequencing::Head(head) => self.policy.head_action(head, input, None).map(|o| o.action),
-            Sequencing::Expert(expert) => self
-                .policy
-                .head_action(expert.phase(input).head(), input, None)
-                .map(|o| o.action),
-        };
-        out.unwrap_or_else(|_| {
-            self.refused_steps += 1;
-            self.state.safe_action()
-        })
-    }
-}
-
-/// Seed of evaluation episode `i`: odd indices of the run's sequence, so never a training
-/// episode's seed (training uses the even ones).
-pub fn eval_seed(seed: u64, i: usize) -> u64 {
-    episode_seed(seed, 2 * i as u64 + 1)
 }
 
 /// Success rate and its Wilson interval over an evaluation.
@@ -107,9 +61,20 @@ pub fn run_blob(
 ) -> Result<Vec<EpisodeResult>, String> {
     let policy =
         Policy::from_blob(blob).map_err(|e| format!("the policy blob is invalid: {e:?}"))?;
-    let seeds: Vec<u64> = (0..episodes).map(|i| eval_seed(seed, offset + i)).collect();
+    let seeds: Vec<u64> = (0..episodes)
+        .map(|i| eval_episode_seed(seed, offset + i))
+        .collect();
+    let expert_phase = |input: &[f32; 28]| match sequencing {
+        Sequencing::Expert(expert) => expert.phase(input).head(),
+        _ => Head::Approach,
+    };
+    let sequencing = match sequencing {
+        Sequencing::Arbiter => rollout::Sequencing::Arbiter,
+        Sequencing::Head(head) => rollout::Sequencing::Head(head),
+        Sequencing::Expert(_) => rollout::Sequencing::Selector(&expert_phase),
+    };
     rollout::run_episodes(scene, task, &seeds, threads, || {
-        BlobController::new(policy, sequencing)
+        PolicyController::new(policy, sequencing)
     })
     .map_err(|e| e.to_string())
 }

@@ -5,7 +5,8 @@ use sim_harness::rollout::{self, EpisodeResult};
 use sim_harness::{Object, Scene, SimError, Task};
 
 use crate::expert::{Expert, ExpertConfig};
-use crate::stats::{episode_seed, wilson95};
+use crate::stats::wilson95;
+use sim_harness::seeds::episode_seed;
 
 /// Number of bins of block misalignment reported.
 pub const YAW_BINS: usize = 6;

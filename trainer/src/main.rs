@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
-use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward, Schedule};
 use trainer::bc::{BcConfig, Strategy};
@@ -228,7 +227,7 @@ fn print_report(
     }
     if let Some(path) = out {
         let json = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
-        write_atomically(path, format!("{json}\n").as_bytes()).map_err(|e| e.to_string())?;
+        atomic_file::write(path, format!("{json}\n").as_bytes()).map_err(|e| e.to_string())?;
     }
     Ok(())
 }

@@ -13,7 +13,6 @@ use candle_core::{Device, Tensor};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
-use sim_harness::scenario::write_atomically;
 
 use crate::a3c::ChoreoProgress;
 use crate::bc::BcProgress;
@@ -78,7 +77,7 @@ impl Snapshot {
         let progress = serde_json::to_string(&self.progress).map_err(|e| at(e.to_string()))?;
         let metadata = HashMap::from([("progress".to_string(), progress)]);
         let file = safetensors::serialize(views, Some(metadata)).map_err(|e| at(e.to_string()))?;
-        write_atomically(path, &file).map_err(|e| e.to_string())
+        atomic_file::write(path, &file).map_err(|e| e.to_string())
     }
 
     /// Reads a checkpoint, naming the file and the problem when it is unusable.

@@ -9,7 +9,6 @@ use std::time::Instant;
 use export::{Checkpoint, Meta, Precision};
 use policy_core::arch::{Head, ModelKind};
 use serde::Serialize;
-use sim_harness::scenario::write_atomically;
 use sim_harness::{Object, Scene, Task};
 
 use crate::a3c::{self, A3cConfig, A3cHooks, ChoreoProgress, Reward};
@@ -167,7 +166,7 @@ pub struct StageEpisodes {
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {
     let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
-    write_atomically(path, format!("{text}\n").as_bytes()).map_err(|e| e.to_string())
+    atomic_file::write(path, format!("{text}\n").as_bytes()).map_err(|e| e.to_string())
 }
 
 fn meta(config: &RunConfig, kind: ModelKind) -> Meta {
@@ -503,7 +502,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         config.threads,
     )?;
 
-    write_atomically(&out.join("metrics.csv"), metrics.as_bytes()).map_err(|e| e.to_string())?;
+    atomic_file::write(&out.join("metrics.csv"), metrics.as_bytes()).map_err(|e| e.to_string())?;
     let title = format!(
         "{} / {} / {}: success vs training episodes",
         config.task.name(),
@@ -511,7 +510,8 @@ pub fn run_all(config: &RunConfig) -> Result<Summary, String> {
         config.strategy.name()
     );
     let svg = line_plot(&title, "training episodes", "success rate", &plot_series);
-    write_atomically(&out.join("plots/success.svg"), svg.as_bytes()).map_err(|e| e.to_string())?;
+    atomic_file::write(&out.join("plots/success.svg"), svg.as_bytes())
+        .map_err(|e| e.to_string())?;
 
     let total: usize =
         stages.approach + stages.grasp + stages.retract + stages.end_to_end + stages.choreographer;

@@ -14,17 +14,6 @@ pub fn wilson95(successes: usize, n: usize) -> [f64; 2] {
     [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
-/// Mixes a run seed and an index into an independent episode seed (SplitMix64).
-pub fn episode_seed(seed: u64, index: u64) -> u64 {
-    let mut z = seed
-        ^ index
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add(0xD1B5_4A32_D192_ED03);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -39,12 +28,5 @@ mod tests {
         );
         let [lo, hi] = wilson95(100, 100);
         assert!(hi == 1.0 && (lo - 0.9630).abs() < 1e-3, "{lo}");
-    }
-
-    #[test]
-    fn episode_seeds_differ_per_index_and_run() {
-        assert_ne!(episode_seed(1, 0), episode_seed(1, 1));
-        assert_ne!(episode_seed(1, 0), episode_seed(2, 0));
-        assert_eq!(episode_seed(7, 3), episode_seed(7, 3));
     }
 }

@@ -1,0 +1,112 @@
+//! Every seed derivation of the project, in one place. A run is fixed by one `u64`; each
+//! random stream it needs (training episodes, evaluation episodes, fault draws, worker
+//! generators) is derived from it here, so streams never collide by accident and the same
+//! seed always means the same episodes.
+//!
+//! - Training and evaluation episodes of a trainer run come from one SplitMix64 sequence:
+//!   training uses the even indices, evaluation the odd ones, so they never share a seed.
+//! - Harness runs (parity, fault sweeps) draw their episode seeds from ChaCha8, so the same
+//!   `--seed` gives the same episodes in every harness command.
+//! - Named streams ([`Stream`]) separate generators that start from the same run seed.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Independent generator streams derived from one seed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stream {
+    /// The choreographer's worker generators.
+    A3cWorker,
+    /// Observation noise of a linked run (ASCII "noise").
+    ObservationNoise,
+}
+
+impl Stream {
+    /// The constant mixed into the seed to open this stream (kept as first released, so
+    /// recorded runs stay reproducible).
+    const fn salt(self) -> u64 {
+        match self {
+            Stream::A3cWorker => 0xA3C0,
+            Stream::ObservationNoise => 0x006E_6F69_7365,
+        }
+    }
+
+    /// The seed of this stream under `seed`.
+    pub const fn of(self, seed: u64) -> u64 {
+        seed ^ self.salt()
+    }
+}
+
+/// Mixes a run seed and an index into an independent episode seed (SplitMix64).
+pub fn episode_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed
+        ^ index
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Seed of training episode `i` of a trainer run: the even indices of its sequence.
+pub fn train_episode_seed(run_seed: u64, i: usize) -> u64 {
+    episode_seed(run_seed, 2 * i as u64)
+}
+
+/// Seed of evaluation episode `i` of a trainer run: the odd indices, so never a training
+/// episode's seed.
+pub fn eval_episode_seed(run_seed: u64, i: usize) -> u64 {
+    episode_seed(run_seed, 2 * i as u64 + 1)
+}
+
+/// The seeds of episodes `0..n` of a harness run seeded `seed` (shared by parity and fault
+/// sweeps, so the same `--seed` means the same episodes).
+pub fn harness_episode_seeds(seed: u64, n: usize) -> Vec<u64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| rng.random()).collect()
+}
+
+/// Seed of the fault draws of the episode seeded `episode`, in a run with `fault_seed`.
+pub fn episode_fault_seed(fault_seed: u64, episode: u64) -> u64 {
+    fault_seed ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::HashSet;
+
+    use super::*;
+
+    #[test]
+    fn training_and_evaluation_seeds_never_overlap() {
+        for run in [0, 1, 2, 3, 41, 59, u64::MAX] {
+            let train: HashSet<u64> = (0..20_000).map(|i| train_episode_seed(run, i)).collect();
+            let eval: HashSet<u64> = (0..20_000).map(|i| eval_episode_seed(run, i)).collect();
+            assert_eq!(train.len(), 20_000, "training seeds repeat for run {run}");
+            assert_eq!(eval.len(), 20_000, "evaluation seeds repeat for run {run}");
+            assert!(train.is_disjoint(&eval), "run {run}: a seed is both");
+        }
+    }
+
+    #[test]
+    fn episode_seeds_of_recorded_runs_do_not_change() {
+        // Values of the first release (an independent Python evaluation of the same
+        // SplitMix64 finaliser): a change here silently changes every recorded run.
+        assert_eq!(episode_seed(1, 0), 0x01D6_0447_FEA3_5413);
+        assert_eq!(episode_seed(1, 1), 0x6078_BF18_0FF8_632F);
+        assert_eq!(episode_seed(7, 3), 0xF175_5CBA_1933_645E);
+    }
+
+    #[test]
+    fn streams_of_one_seed_differ() {
+        assert_ne!(Stream::A3cWorker.of(7), Stream::ObservationNoise.of(7));
+        assert_ne!(Stream::A3cWorker.of(7), 7);
+    }
+
+    #[test]
+    fn harness_seeds_are_a_prefix_stable_sequence() {
+        let long = harness_episode_seeds(9, 10);
+        assert_eq!(harness_episode_seeds(9, 4), long[..4]);
+        assert_ne!(harness_episode_seeds(10, 4), long[..4]);
+    }
+}
