@@ -6,6 +6,7 @@ use policy_core::arch::ModelKind;
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward};
 use trainer::bc::{BcConfig, Strategy};
+use trainer::evaluate::{Evaluation, Sequencing};
 use trainer::run::{RunConfig, run_all};
 
 #[test]
@@ -80,14 +81,29 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
     )
     .expect("checkpoint loads");
     assert_eq!(checkpoint.kind(), ModelKind::Deployed);
-    for (name, precision) in [("policy-f32.blob", "F32"), ("policy-int8.blob", "Int8")] {
+    // Each blob is what the summary measured: re-evaluating it on the same evaluation
+    // seeds through policy-core gives the reported success rate exactly.
+    let scene = sim_harness::Scene::load(Object::Cube).expect("scene");
+    for (name, precision, reported) in [
+        ("policy-f32.blob", "F32", summary.eval_success_rate),
+        ("policy-int8.blob", "Int8", summary.eval_success_rate_int8),
+    ] {
         let bytes = std::fs::read(dir.path().join(name)).expect("blob");
         let policy = Policy::from_blob(&bytes).expect("blob decodes");
         assert_eq!(policy.kind(), ModelKind::Deployed);
         assert_eq!(format!("{:?}", policy.precision()), precision);
-        let mut state = policy_core::PolicyState::new();
-        let out = policy.step(&mut state, &[0.1; 28]).expect("step");
-        assert!(out.action.iter().all(|a| a.is_finite() && a.abs() <= 1.0));
+        let report = Evaluation {
+            scene: &scene,
+            task: Task::Rotated,
+            sequencing: Sequencing::Arbiter,
+            seed: config.seed,
+            episodes: config.final_eval_episodes,
+            offset: 0,
+            threads: 1,
+        }
+        .report(&bytes)
+        .expect("evaluation");
+        assert_eq!(report.success_rate, reported, "{name}");
     }
     // The f32 blob is the checkpoint, exactly.
     let re_encoded = export::encode(&checkpoint, export::Precision::F32).expect("encode");

@@ -7,7 +7,7 @@
 use policy_core::arch::{Behaviour, Head};
 use policy_core::{Policy, PolicyState};
 
-use crate::env::{FetchEnv, InitialConditions, RewardKind, Task};
+use crate::env::{FetchEnv, InitialConditions, RewardKind, Step, Task};
 use crate::error::SimError;
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 use crate::scene::Scene;
@@ -154,21 +154,66 @@ impl PartialEq for EpisodeResult {
     }
 }
 
-/// Runs one full episode (until truncation) from `seed`.
-pub fn run_episode(
+/// One side of an episode run by [`drive_episode`]: it picks every action and sees every
+/// step. Evaluation ([`Controller`]s), behaviour cloning and the choreographer's training
+/// rollouts are all agents, so the episode loop (reset, act, step, time, stop) is written
+/// once.
+pub trait Agent {
+    /// What acting can fail with; simulator errors convert into it.
+    type Error: From<SimError>;
+    /// The policy action for this policy input.
+    ///
+    /// # Errors
+    /// Whatever the agent's own computation fails with; the episode stops there.
+    fn act(
+        &mut self,
+        input: &[f32; POLICY_INPUT_LEN],
+    ) -> Result<[f32; POLICY_ACTION_LEN], Self::Error>;
+    /// Called after every step with the input that was acted on and the step it led to
+    /// (the last call is the truncating step).
+    ///
+    /// # Errors
+    /// Whatever the agent's bookkeeping fails with; the episode stops there.
+    fn observe(
+        &mut self,
+        _input: &[f32; POLICY_INPUT_LEN],
+        _step: &Step,
+    ) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+/// A [`Controller`] as an [`Agent`] that cannot fail.
+struct ControllerAgent<'c>(&'c mut dyn Controller);
+
+impl Agent for ControllerAgent<'_> {
+    type Error = SimError;
+    fn act(
+        &mut self,
+        input: &[f32; POLICY_INPUT_LEN],
+    ) -> Result<[f32; POLICY_ACTION_LEN], SimError> {
+        Ok(self.0.act(input))
+    }
+}
+
+/// Runs one full episode (until truncation) from `seed`, `agent` acting.
+///
+/// # Errors
+/// A simulator error, or the first error of `agent`.
+pub fn drive_episode<A: Agent + ?Sized>(
     env: &mut FetchEnv,
-    controller: &mut dyn Controller,
+    agent: &mut A,
     seed: u64,
-) -> Result<EpisodeResult, SimError> {
+) -> Result<EpisodeResult, A::Error> {
     let timer = std::time::Instant::now();
     env.reseed(seed);
     let initial = env.sample_initial_conditions();
     let mut observation = env.reset_to(&initial)?;
     let mut env_time_s = timer.elapsed().as_secs_f64();
-    controller.reset();
     let mut first_success_step = None;
     loop {
-        let action = controller.act(&observation.policy_input());
+        let input = observation.policy_input();
+        let action = agent.act(&input)?;
         let action = env.task().from_policy_action(&action.map(f64::from));
         let timer = std::time::Instant::now();
         let step = env.step(&action)?;
@@ -176,6 +221,7 @@ pub fn run_episode(
         if step.is_success && first_success_step.is_none() {
             first_success_step = Some(env.steps());
         }
+        agent.observe(&input, &step)?;
         if step.truncated {
             return Ok(EpisodeResult {
                 seed,
@@ -191,8 +237,24 @@ pub fn run_episode(
     }
 }
 
+/// Runs one full episode (until truncation) from `seed`.
+///
+/// # Errors
+/// A simulator error (reset or step).
+pub fn run_episode(
+    env: &mut FetchEnv,
+    controller: &mut dyn Controller,
+    seed: u64,
+) -> Result<EpisodeResult, SimError> {
+    controller.reset();
+    drive_episode(env, &mut ControllerAgent(controller), seed)
+}
+
 /// Runs one episode per seed on `threads` threads, each with its own environment over the
 /// shared scene and its own controller from `make_controller`. Results are in seed order.
+///
+/// # Errors
+/// The first simulator error of any thread, or [`SimError::WorkerPanicked`].
 pub fn run_episodes<C, F>(
     scene: &Scene,
     task: Task,

@@ -12,7 +12,8 @@ use serde::Serialize;
 use sim_harness::{Object, Scene, Task};
 
 use crate::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, Strategy};
-use crate::evaluate::{Sequencing, evaluate_blob};
+use crate::error::{Result, TrainError};
+use crate::evaluate::{Evaluation, Sequencing};
 use crate::expert::{Expert, ExpertConfig};
 use crate::model::{Model, OBS_CLIP};
 use crate::plot::{Series, line_plot};
@@ -28,22 +29,40 @@ pub struct CompareRow {
     pub curve: Vec<(usize, f64)>,
 }
 
+/// The comparison's settings.
+pub struct CompareConfig {
+    pub task: Task,
+    pub object: Object,
+    /// Seeds `1..=seeds`.
+    pub seeds: u64,
+    pub bc: BcConfig,
+    /// Periodic evaluation every this many training episodes, on `eval_episodes` episodes.
+    pub eval_every: usize,
+    pub eval_episodes: usize,
+    /// Episodes of each final evaluation.
+    pub final_episodes: usize,
+    pub threads: usize,
+}
+
 /// Runs every strategy on seeds `1..=seeds` and writes compare.csv, compare.md and
 /// plots/compare.svg under `out`.
-#[allow(clippy::too_many_arguments)]
-pub fn compare(
-    task: Task,
-    object: Object,
-    seeds: u64,
-    bc: &BcConfig,
-    eval_every: usize,
-    eval_episodes: usize,
-    final_episodes: usize,
-    threads: usize,
-    out: &Path,
-) -> Result<Vec<CompareRow>, String> {
-    std::fs::create_dir_all(out.join("plots")).map_err(|e| format!("{}: {e}", out.display()))?;
-    let scene = Scene::load(object).map_err(|e| e.to_string())?;
+///
+/// # Errors
+/// A simulator, tensor, evaluation or write error (naming the file).
+pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
+    let CompareConfig {
+        task,
+        object,
+        seeds,
+        ref bc,
+        eval_every,
+        eval_episodes,
+        final_episodes,
+        threads,
+    } = *config;
+    let plots = out.join("plots");
+    std::fs::create_dir_all(&plots).map_err(TrainError::io(&plots))?;
+    let scene = Scene::load(object)?;
     let expert = Expert::new(
         object,
         scene.initial().height_offset,
@@ -56,24 +75,24 @@ pub fn compare(
                 Strategy::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
                 _ => (ModelKind::Behaviours, Sequencing::Expert(expert)),
             };
-            let blob = |model: &Model| -> Result<Vec<u8>, String> {
+            let blob = |model: &Model| -> Result<Vec<u8>> {
                 let meta = Meta::untrained(task.name(), object.name(), OBS_CLIP);
                 let checkpoint = model.checkpoint(kind, meta)?;
-                export::encode(&checkpoint, Precision::F32).map_err(|e| e.to_string())
+                Ok(export::encode(&checkpoint, Precision::F32)?)
             };
-            let hook = |model: &Model, _head: Head| -> Result<f64, String> {
-                let b = blob(model)?;
-                Ok(evaluate_blob(
-                    &scene,
-                    task,
-                    &b,
-                    sequencing,
-                    seed,
-                    eval_episodes,
-                    0,
-                    threads,
-                )?
-                .success_rate)
+            let evaluation = |episodes| Evaluation {
+                scene: &scene,
+                task,
+                sequencing,
+                seed,
+                episodes,
+                offset: 0,
+                threads,
+            };
+            let hook = |model: &Model, _head: Head| -> Result<f64> {
+                Ok(evaluation(eval_episodes)
+                    .report(&blob(model)?)?
+                    .success_rate)
             };
             let mut trainer = BcTrainer::new(BcSetup {
                 scene: &scene,
@@ -84,18 +103,9 @@ pub fn compare(
                 seed,
             })?;
             trainer.train(&BcHooks::eval(eval_every, &hook))?;
-            let b = blob(&trainer.model)?;
-            let final_success = evaluate_blob(
-                &scene,
-                task,
-                &b,
-                sequencing,
-                seed,
-                final_episodes,
-                0,
-                threads,
-            )?
-            .success_rate;
+            let final_success = evaluation(final_episodes)
+                .report(&blob(&trainer.model)?)?
+                .success_rate;
             let mut curve: Vec<(usize, f64)> =
                 trainer.evaluations.iter().map(|e| (e.0, e.2)).collect();
             curve.push((trainer.episodes_used, final_success));
@@ -118,21 +128,26 @@ pub fn compare(
     Ok(rows)
 }
 
-fn write_outputs(
-    rows: &[CompareRow],
-    task: Task,
-    object: Object,
-    out: &Path,
-) -> Result<(), String> {
-    let mut csv = String::from("strategy,seed,train_episodes,final_success\n");
-    for r in rows {
-        let _ = writeln!(
-            csv,
-            "{},{},{},{:.4}",
-            r.strategy, r.seed, r.train_episodes, r.final_success
-        );
-    }
-    atomic_file::write(&out.join("compare.csv"), csv.as_bytes()).map_err(|e| e.to_string())?;
+/// One row of compare.csv (success with four decimals, as the table always had).
+#[derive(Serialize)]
+struct CsvRow<'a> {
+    strategy: &'a str,
+    seed: u64,
+    train_episodes: usize,
+    final_success: String,
+}
+
+fn write_outputs(rows: &[CompareRow], task: Task, object: Object, out: &Path) -> Result<()> {
+    let csv: Vec<CsvRow> = rows
+        .iter()
+        .map(|r| CsvRow {
+            strategy: &r.strategy,
+            seed: r.seed,
+            train_episodes: r.train_episodes,
+            final_success: format!("{:.4}", r.final_success),
+        })
+        .collect();
+    crate::table::write_csv(&out.join("compare.csv"), &csv)?;
     let mut table = String::from(
         "| strategy | seeds | mean training episodes | mean final success | min | max |\n|---|---|---|---|---|---|\n",
     );
@@ -166,12 +181,15 @@ fn write_outputs(
             points: mine[0].curve.iter().map(|(e, s)| (*e as f64, *s)).collect(),
         });
     }
-    atomic_file::write(&out.join("compare.md"), table.as_bytes()).map_err(|e| e.to_string())?;
+    atomic_file::write(&out.join("compare.md"), table.as_bytes())?;
     let title = format!(
         "{} / {}: BC strategies, expert-sequenced success",
         task.name(),
         object.name()
     );
     let svg = line_plot(&title, "training episodes", "success rate", &series);
-    atomic_file::write(&out.join("plots/compare.svg"), svg.as_bytes()).map_err(|e| e.to_string())
+    Ok(atomic_file::write(
+        &out.join("plots/compare.svg"),
+        svg.as_bytes(),
+    )?)
 }

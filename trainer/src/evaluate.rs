@@ -7,6 +7,7 @@ use serde::Serialize;
 use sim_harness::rollout::{self, EpisodeResult, PolicyController};
 use sim_harness::{Scene, Task};
 
+use crate::error::{Result, TrainError};
 use crate::expert::Expert;
 use crate::stats::wilson95;
 use sim_harness::seeds::eval_episode_seed;
@@ -34,6 +35,7 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
+    /// The success rate, interval, faults and simulator time of `results`.
     pub fn from_results(results: &[EpisodeResult]) -> EvalReport {
         let n = results.len();
         let ok = results.iter().filter(|r| r.success).count();
@@ -47,52 +49,55 @@ impl EvalReport {
     }
 }
 
-/// Runs `blob` deterministically on `episodes` evaluation seeds and returns every result.
-#[allow(clippy::too_many_arguments)]
-pub fn run_blob(
-    scene: &Scene,
-    task: Task,
-    blob: &[u8],
-    sequencing: Sequencing,
-    seed: u64,
-    episodes: usize,
-    offset: usize,
-    threads: usize,
-) -> Result<Vec<EpisodeResult>, String> {
-    let policy =
-        Policy::from_blob(blob).map_err(|e| format!("the policy blob is invalid: {e:?}"))?;
-    let seeds: Vec<u64> = (0..episodes)
-        .map(|i| eval_episode_seed(seed, offset + i))
-        .collect();
-    let expert_phase = |input: &[f32; 28]| match sequencing {
-        Sequencing::Expert(expert) => expert.phase(input).head(),
-        _ => Head::Approach,
-    };
-    let sequencing = match sequencing {
-        Sequencing::Arbiter => rollout::Sequencing::Arbiter,
-        Sequencing::Head(head) => rollout::Sequencing::Head(head),
-        Sequencing::Expert(_) => rollout::Sequencing::Selector(&expert_phase),
-    };
-    rollout::run_episodes(scene, task, &seeds, threads, || {
-        PolicyController::new(policy, sequencing)
-    })
-    .map_err(|e| e.to_string())
+/// One deterministic evaluation: which episodes, on how many threads, sequenced how.
+#[derive(Clone, Copy)]
+pub struct Evaluation<'a> {
+    pub scene: &'a Scene,
+    pub task: Task,
+    pub sequencing: Sequencing,
+    /// The run's seed; episode `i` uses evaluation seed `offset + i` of it.
+    pub seed: u64,
+    pub episodes: usize,
+    pub offset: usize,
+    pub threads: usize,
 }
 
-/// Evaluates `blob` deterministically on `episodes` evaluation seeds, starting at `offset`.
-#[allow(clippy::too_many_arguments)]
-pub fn evaluate_blob(
-    scene: &Scene,
-    task: Task,
-    blob: &[u8],
-    sequencing: Sequencing,
-    seed: u64,
-    episodes: usize,
-    offset: usize,
-    threads: usize,
-) -> Result<EvalReport, String> {
-    let results = run_blob(
-        scene, task, blob, sequencing, seed, episodes, offset, threads,
-    )?;
-    Ok(EvalReport::from_results(&results))
+impl Evaluation<'_> {
+    /// Runs `blob` on the evaluation's episodes and returns every result.
+    ///
+    /// # Errors
+    /// [`TrainError::Blob`] when policy-core refuses the blob, or a simulator error.
+    pub fn results(&self, blob: &[u8]) -> Result<Vec<EpisodeResult>> {
+        let policy = Policy::from_blob(blob).map_err(|e| TrainError::Blob {
+            what: "the evaluated policy".into(),
+            problem: format!("{e:?}"),
+        })?;
+        let seeds: Vec<u64> = (0..self.episodes)
+            .map(|i| eval_episode_seed(self.seed, self.offset + i))
+            .collect();
+        let expert_phase = |input: &[f32; 28]| match self.sequencing {
+            Sequencing::Expert(expert) => expert.phase(input).head(),
+            _ => Head::Approach,
+        };
+        let sequencing = match self.sequencing {
+            Sequencing::Arbiter => rollout::Sequencing::Arbiter,
+            Sequencing::Head(head) => rollout::Sequencing::Head(head),
+            Sequencing::Expert(_) => rollout::Sequencing::Selector(&expert_phase),
+        };
+        Ok(rollout::run_episodes(
+            self.scene,
+            self.task,
+            &seeds,
+            self.threads,
+            || PolicyController::new(policy, sequencing),
+        )?)
+    }
+
+    /// Runs `blob` on the evaluation's episodes and summarises them.
+    ///
+    /// # Errors
+    /// As [`Evaluation::results`].
+    pub fn report(&self, blob: &[u8]) -> Result<EvalReport> {
+        Ok(EvalReport::from_results(&self.results(blob)?))
+    }
 }

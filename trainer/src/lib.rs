@@ -4,6 +4,7 @@
 pub mod a3c;
 pub mod bc;
 pub mod compare;
+pub mod error;
 pub mod evaluate;
 pub mod expert;
 pub mod expert_eval;
@@ -14,3 +15,4 @@ pub mod progress;
 pub mod resume;
 pub mod run;
 pub mod stats;
+pub mod table;

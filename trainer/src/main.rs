@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward, Schedule};
 use trainer::bc::{BcConfig, Strategy};
+use trainer::error::{Result, TrainError};
 use trainer::expert_eval::{ExpertReport, evaluate_expert};
 use trainer::run::{RunConfig, run_all};
 
@@ -159,7 +160,7 @@ fn threads(requested: Option<usize>) -> usize {
 
 /// `trainer all`, `trainer behaviours` (no choreographer) and `trainer choreographer`
 /// (no behaviour cloning: the behaviours come `from` an earlier run).
-fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result<(), String> {
+fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result<()> {
     let threads = threads(train.common.threads);
     let bc = BcConfig {
         stage_budget: train.stage_budget,
@@ -194,20 +195,14 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         halt_after: None,
     };
     let summary = run_all(&config)?;
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?
-    );
+    let json = serde_json::to_string_pretty(&summary).map_err(TrainError::json("summary.json"))?;
+    println!("{json}");
     Ok(())
 }
 
 /// Prints an evaluation (success, interval, faults, success by misalignment bin) and
 /// writes it as JSON to `out` when given.
-fn print_report(
-    label: &str,
-    report: &ExpertReport,
-    out: Option<&std::path::Path>,
-) -> Result<(), String> {
+fn print_report(label: &str, report: &ExpertReport, out: Option<&std::path::Path>) -> Result<()> {
     println!(
         "{label}: {:.1} % success over {} episodes (95 % CI {:.1}–{:.1} %), {} sim faults",
         100.0 * report.success_rate,
@@ -226,13 +221,12 @@ fn print_report(
         );
     }
     if let Some(path) = out {
-        let json = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
-        atomic_file::write(path, format!("{json}\n").as_bytes()).map_err(|e| e.to_string())?;
+        trainer::run::output::write_json(path, report)?;
     }
     Ok(())
 }
 
-fn run(cli: Cli) -> Result<(), String> {
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::All(train) => train_run(train, true, None),
         Command::Behaviours(train) => train_run(train, false, None),
@@ -250,19 +244,19 @@ fn run(cli: Cli) -> Result<(), String> {
                 stage_budget,
                 ..BcConfig::default()
             };
-            let rows = trainer::compare::compare(
-                common.task,
-                common.object,
+            let config = trainer::compare::CompareConfig {
+                task: common.task,
+                object: common.object,
                 seeds,
-                &bc,
+                bc,
                 eval_every,
-                periodic_eval_episodes,
-                eval_episodes,
-                threads(common.threads),
-                &run_dir,
-            )?;
-            let table =
-                std::fs::read_to_string(run_dir.join("compare.md")).map_err(|e| e.to_string())?;
+                eval_episodes: periodic_eval_episodes,
+                final_episodes: eval_episodes,
+                threads: threads(common.threads),
+            };
+            let rows = trainer::compare::compare(&config, &run_dir)?;
+            let md = run_dir.join("compare.md");
+            let table = std::fs::read_to_string(&md).map_err(TrainError::io(&md))?;
             println!("{table}");
             eprintln!(
                 "{} runs; compare.csv, compare.md and plots/compare.svg in {}",
@@ -279,23 +273,22 @@ fn run(cli: Cli) -> Result<(), String> {
             sequencing,
         } => {
             let (bytes, blob) = match (blob, checkpoint) {
-                (Some(blob), _) => (
-                    std::fs::read(&blob).map_err(|e| format!("{}: {e}", blob.display()))?,
-                    blob,
-                ),
+                (Some(blob), _) => (std::fs::read(&blob).map_err(TrainError::io(&blob))?, blob),
                 (None, Some(weights)) => {
                     let meta = weights.with_extension("json");
-                    let checkpoint =
-                        export::Checkpoint::load(&weights, &meta).map_err(|e| e.to_string())?;
-                    let bytes = export::encode(&checkpoint, export::Precision::F32)
-                        .map_err(|e| e.to_string())?;
+                    let checkpoint = export::Checkpoint::load(&weights, &meta)?;
+                    let bytes = export::encode(&checkpoint, export::Precision::F32)?;
                     (bytes, weights)
                 }
-                (None, None) => return Err("give --blob or --checkpoint".into()),
+                (None, None) => {
+                    return Err(TrainError::Usage("give --blob or --checkpoint".into()));
+                }
             };
-            let policy = policy_core::Policy::from_blob(&bytes)
-                .map_err(|e| format!("{} is not a valid policy blob: {e:?}", blob.display()))?;
-            let scene = sim_harness::Scene::load(common.object).map_err(|e| e.to_string())?;
+            let policy = policy_core::Policy::from_blob(&bytes).map_err(|e| TrainError::Blob {
+                what: blob.display().to_string(),
+                problem: format!("{e:?}"),
+            })?;
+            let scene = sim_harness::Scene::load(common.object)?;
             let expert = trainer::expert::Expert::new(
                 common.object,
                 scene.initial().height_offset,
@@ -312,19 +305,21 @@ fn run(cli: Cli) -> Result<(), String> {
                 "arbiter" => Sequencing::Arbiter,
                 "expert" => Sequencing::Expert(expert),
                 name => Sequencing::Head(Head::from_name(name).ok_or_else(|| {
-                    format!("unknown sequencing `{name}` (auto, arbiter, expert, or a head name)")
+                    TrainError::Usage(format!(
+                        "unknown sequencing `{name}` (auto, arbiter, expert, or a head name)"
+                    ))
                 })?),
             };
-            let results = trainer::evaluate::run_blob(
-                &scene,
-                common.task,
-                &bytes,
+            let results = trainer::evaluate::Evaluation {
+                scene: &scene,
+                task: common.task,
                 sequencing,
-                common.seed,
+                seed: common.seed,
                 episodes,
-                0,
-                threads(common.threads),
-            )?;
+                offset: 0,
+                threads: threads(common.threads),
+            }
+            .results(&bytes)?;
             let report = trainer::expert_eval::report(common.task, common.object, true, &results);
             print_report(&blob.display().to_string(), &report, common.out.as_deref())?;
             Ok(())
@@ -341,8 +336,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 common.seed,
                 threads(common.threads),
                 !no_yaw,
-            )
-            .map_err(|e| e.to_string())?;
+            )?;
             let label = format!(
                 "expert on {}/{} (yaw alignment {})",
                 report.task,

@@ -15,6 +15,9 @@ use policy_core::arch::{
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::error::TrainError;
+use crate::resume::{self, names};
+
 pub type Result<T> = candle_core::Result<T>;
 
 /// Normalised observations are clamped to ±this.
@@ -143,11 +146,10 @@ impl Model {
     }
 
     /// The parameters of `kind` as a float checkpoint (safetensors-ready).
-    pub fn checkpoint(
-        &self,
-        kind: ModelKind,
-        meta: Meta,
-    ) -> std::result::Result<Checkpoint, String> {
+    ///
+    /// # Errors
+    /// A tensor error reading a parameter, or export refusing the tensors.
+    pub fn checkpoint(&self, kind: ModelKind, meta: Meta) -> crate::error::Result<Checkpoint> {
         let mut tensors = BTreeMap::new();
         for spec in arch::tensors(kind) {
             let data = match spec.name {
@@ -155,8 +157,7 @@ impl Model {
                 "normalizer.std" => self.std_values.clone(),
                 name => self
                     .var(name)
-                    .and_then(|v| v.as_tensor().flatten_all()?.to_vec1::<f32>())
-                    .map_err(|e| e.to_string())?,
+                    .and_then(|v| v.as_tensor().flatten_all()?.to_vec1::<f32>())?,
             };
             tensors.insert(
                 spec.name.to_string(),
@@ -166,7 +167,7 @@ impl Model {
                 },
             );
         }
-        Checkpoint::new(meta, tensors).map_err(|e| e.to_string())
+        Ok(Checkpoint::new(meta, tensors)?)
     }
 
     /// Loads every parameter present in `checkpoint`; others keep their current values.
@@ -191,35 +192,34 @@ impl Model {
     pub fn named_tensors(&self) -> Result<Vec<(String, Tensor)>> {
         let mut out = vec![
             (
-                "model.normalizer.mean".to_string(),
+                names::model("normalizer.mean"),
                 Tensor::from_slice(&self.mean_values, OBS_DIM, &Device::Cpu)?,
             ),
             (
-                "model.normalizer.std".to_string(),
+                names::model("normalizer.std"),
                 Tensor::from_slice(&self.std_values, OBS_DIM, &Device::Cpu)?,
             ),
         ];
         for (name, var) in &self.vars {
-            out.push((format!("model.{name}"), var.as_tensor().copy()?));
+            out.push((names::model(name), var.as_tensor().copy()?));
         }
         Ok(out)
     }
 
     /// The model [`Model::named_tensors`] wrote; every parameter must be present with its
     /// architecture shape.
-    pub fn from_named(tensors: &BTreeMap<String, Tensor>) -> std::result::Result<Model, String> {
-        let get = |name: &str| {
-            tensors
-                .get(&format!("model.{name}"))
-                .ok_or_else(|| format!("resume checkpoint has no tensor model.{name}"))
-        };
-        let values = |name: &str| -> std::result::Result<Vec<f32>, String> {
-            let v = get(name)?.to_vec1::<f32>().map_err(|e| e.to_string())?;
+    ///
+    /// # Errors
+    /// [`TrainError::Restore`] naming the missing or misshaped tensor.
+    pub fn from_named(tensors: &BTreeMap<String, Tensor>) -> crate::error::Result<Model> {
+        let get = |name: &str| resume::tensor(tensors, &names::model(name));
+        let values = |name: &str| -> crate::error::Result<Vec<f32>> {
+            let v = get(name)?.to_vec1::<f32>()?;
             if v.len() != OBS_DIM {
-                return Err(format!(
+                return Err(TrainError::Restore(format!(
                     "model.{name} has {} values, not {OBS_DIM}",
                     v.len()
-                ));
+                )));
             }
             Ok(v)
         };
@@ -228,20 +228,16 @@ impl Model {
         for spec in arch::TENSORS.iter().filter(|t| t.part != Part::Normalizer) {
             let t = get(spec.name)?;
             if t.dims() != spec.shape {
-                return Err(format!(
+                return Err(TrainError::Restore(format!(
                     "model.{} has shape {:?}, the architecture says {:?}",
                     spec.name,
                     t.dims(),
                     spec.shape
-                ));
+                )));
             }
-            vars.insert(
-                spec.name,
-                Var::from_tensor(&t.copy().map_err(|e| e.to_string())?)
-                    .map_err(|e| e.to_string())?,
-            );
+            vars.insert(spec.name, Var::from_tensor(&t.copy()?)?);
         }
-        Model::with_vars(vars, &mean, &std).map_err(|e| e.to_string())
+        Ok(Model::with_vars(vars, &mean, &std)?)
     }
 
     /// A bit-exact snapshot of some parameters (used to prove freezing).

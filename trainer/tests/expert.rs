@@ -1,7 +1,7 @@
 //! The hand-engineered expert on a small sample of seeds, in the real simulator.
 
 use policy_core::arch::Behaviour;
-use sim_harness::{FetchEnv, Object, RewardKind, Scene, Task};
+use sim_harness::{FetchEnv, Object, RewardKind, Scene, Task, layout};
 use trainer::expert::{Expert, ExpertConfig};
 use trainer::expert_eval::evaluate_expert;
 
@@ -63,8 +63,89 @@ fn without_yaw_alignment_the_bar_fails_when_crosswise() {
     );
 }
 
+/// A policy input built by hand: the block at `object`, the gripper at `gripper`, the
+/// fingers `width` apart, the goal at `goal`, the block square to the fingers.
+fn state(gripper: [f32; 3], object: [f32; 3], width: f32, goal: [f32; 3]) -> [f32; 28] {
+    let mut input = [0.0f32; 28];
+    for k in 0..3 {
+        input[layout::GRIP_POS.start + k] = gripper[k];
+        input[layout::OBJECT_POS.start + k] = object[k];
+        input[layout::OBJECT_REL_POS.start + k] = object[k] - gripper[k];
+        input[layout::DESIRED_GOAL.start + k] = goal[k];
+    }
+    input[layout::GRIPPER_STATE.start] = width / 2.0;
+    input[layout::GRIPPER_STATE.start + 1] = width / 2.0;
+    input
+}
+
 #[test]
-fn phases_follow_the_episode_in_order_and_preconditions_match_the_phase() {
+fn preconditions_follow_the_geometry_of_hand_built_states() {
+    let rest = 0.425;
+    let expert = Expert::new(Object::Cube, f64::from(rest), ExpertConfig::default());
+    let block = [1.3, 0.75, rest];
+    let far_goal = [1.2, 0.9, rest + 0.2];
+    let open = 0.1;
+    let closed = 0.04;
+    let cases = [
+        // 10 cm to the side and above: approach.
+        (
+            "far",
+            state([1.4, 0.75, rest + 0.1], block, open, far_goal),
+            Behaviour::Approach,
+        ),
+        // 5 mm off in xy, 3 cm above, fingers open: aligned, so grasp descends.
+        (
+            "aligned above",
+            state([1.305, 0.75, rest + 0.03], block, open, far_goal),
+            Behaviour::Grasp,
+        ),
+        // Aligned but 10 cm above: still approach (must come down to hover first).
+        (
+            "too high",
+            state([1.3, 0.75, rest + 0.1], block, open, far_goal),
+            Behaviour::Approach,
+        ),
+        // Fingers closed on the block, resting on the table: grasp (it must lift).
+        (
+            "held on table",
+            state(block, block, closed, far_goal),
+            Behaviour::Grasp,
+        ),
+        // Held and 5 cm up: retract carries it to the goal.
+        (
+            "held and lifted",
+            {
+                let up = [block[0], block[1], rest + 0.05];
+                state(up, up, closed, far_goal)
+            },
+            Behaviour::Retract,
+        ),
+        // Held on the table right under a goal on the table: retract (placing, not lifting).
+        (
+            "placed on goal",
+            state(block, block, closed, [1.31, 0.75, rest]),
+            Behaviour::Retract,
+        ),
+        // Fingers closed but the block 5 cm away: not held, so approach.
+        (
+            "closed, missed",
+            state([1.35, 0.75, rest], block, closed, far_goal),
+            Behaviour::Approach,
+        ),
+    ];
+    for (name, input, expected) in cases {
+        for b in Behaviour::ALL {
+            assert_eq!(
+                expert.precondition(b, &input),
+                b == expected,
+                "{name}: precondition of {b:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn phases_follow_the_episode_in_order() {
     let scene = Scene::load(Object::Cube).expect("scene");
     let expert = Expert::new(
         Object::Cube,
@@ -79,9 +160,6 @@ fn phases_follow_the_episode_in_order_and_preconditions_match_the_phase() {
         let phase = expert.phase(&input);
         if seen.last() != Some(&phase) {
             seen.push(phase);
-        }
-        for b in Behaviour::ALL {
-            assert_eq!(expert.precondition(b, &input), b == phase);
         }
         let step = env
             .step(&Task::Rotated.from_policy_action(&expert.act(&input).map(f64::from)))

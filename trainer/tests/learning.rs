@@ -5,7 +5,7 @@ use policy_core::arch::{Head, ModelKind, Part};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim_harness::{Object, Scene, Task};
-use trainer::a3c::{self, A3cConfig, A3cHooks};
+use trainer::a3c::{self, A3cConfig, A3cHooks, A3cSetup};
 use trainer::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, Strategy};
 use trainer::expert::{Expert, ExpertConfig};
 use trainer::model::{self, Model};
@@ -182,19 +182,16 @@ fn same_seed_with_one_thread_gives_identical_weights() {
             budget: 4,
             ..A3cConfig::default()
         };
-        a3c::train(
-            &scene,
-            Task::Rotated,
-            &expert,
-            &bc.model,
-            &a3c_config,
-            11,
-            bc.episodes_used,
-            1,
-            &A3cHooks::none(),
-            None,
-        )
-        .expect("a3c");
+        let setup = A3cSetup {
+            scene: &scene,
+            task: Task::Rotated,
+            expert: &expert,
+            config: &a3c_config,
+            seed: 11,
+            first_episode: bc.episodes_used,
+            threads: 1,
+        };
+        a3c::train(&setup, &bc.model, &A3cHooks::none(), None).expect("a3c");
         [Part::Features, Part::Head(Head::Retract), Part::Arbiter]
             .map(|p| bc.model.snapshot(p).expect("snapshot"))
     };
@@ -202,7 +199,8 @@ fn same_seed_with_one_thread_gives_identical_weights() {
 }
 
 #[test]
-fn every_a3c_worker_applies_updates_and_only_the_arbiter_changes() {
+fn one_a3c_worker_trains_every_episode_in_order_and_only_the_arbiter_changes() {
+    // One thread: the episode order and every update are fixed, whatever the scheduler.
     let (scene, expert) = scene_and_expert();
     let model = random_model(4);
     let features = model.snapshot(Part::Features).expect("snapshot");
@@ -212,26 +210,32 @@ fn every_a3c_worker_applies_updates_and_only_the_arbiter_changes() {
         budget: 8,
         ..A3cConfig::default()
     };
-    let result = a3c::train(
-        &scene,
-        Task::Rotated,
-        &expert,
-        &model,
-        &config,
-        2,
-        0,
-        2,
-        &A3cHooks::none(),
-        None,
-    )
-    .expect("a3c");
-    assert_eq!(result.updates_per_worker.len(), 2);
-    assert!(
-        result.updates_per_worker.iter().all(|&u| u > 0),
-        "{:?}",
-        result.updates_per_worker
-    );
-    assert_eq!(result.updates_per_worker.iter().sum::<usize>(), 8);
+    let setup = A3cSetup {
+        scene: &scene,
+        task: Task::Rotated,
+        expert: &expert,
+        config: &config,
+        seed: 2,
+        first_episode: 30,
+        threads: 1,
+    };
+    let result = a3c::train(&setup, &model, &A3cHooks::none(), None).expect("a3c");
+    assert_eq!(result.updates_per_worker, vec![8]);
+    assert_eq!(result.episodes, 8);
+    // Episodes continue the run's numbering after `first_episode`, each logged once.
+    let numbers: Vec<usize> = result.log.iter().map(|l| l.episode).collect();
+    assert_eq!(numbers, (31..=38).collect::<Vec<_>>());
+    for l in &result.log {
+        assert_eq!(l.worker, 0);
+        assert!(l.decisions > 0, "episode {} made no decision", l.episode);
+        assert!((0.0..=1.0).contains(&l.admissible_share));
+        assert!(
+            l.loss.is_finite() && l.loss != 0.0,
+            "episode {}: loss {}",
+            l.episode,
+            l.loss
+        );
+    }
     assert_eq!(features, model.snapshot(Part::Features).expect("snapshot"));
     assert_eq!(
         head,

@@ -7,6 +7,8 @@ use std::path::Path;
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward};
 use trainer::bc::{BcConfig, Strategy};
+use trainer::error::TrainError;
+use trainer::run::record::FILE;
 use trainer::run::{RunConfig, run_all};
 
 /// A tiny one-thread run: 3 stages of 12 episodes (threshold above 1, so no stage stops
@@ -79,9 +81,12 @@ fn a_halted_run_resumes_to_the_result_of_an_uninterrupted_one() {
             halt_after: Some(halt),
             ..config(dir.path())
         });
-        let message = halted.expect_err("the halted run must stop");
-        assert!(message.contains("halted"), "{message}");
-        assert!(dir.path().join(trainer::resume::FILE).exists());
+        let error = halted.expect_err("the halted run must stop");
+        assert!(
+            matches!(error, TrainError::Halted(n) if n >= halt),
+            "{error}"
+        );
+        assert!(dir.path().join(FILE).exists());
         assert!(!dir.path().join("summary.json").exists());
 
         run_all(&RunConfig {
@@ -121,16 +126,21 @@ fn resume_refuses_other_settings_and_a_damaged_checkpoint() {
         seed: 10,
         ..config(dir.path())
     });
-    let message = other_seed.expect_err("a different seed must be refused");
+    let message = other_seed
+        .expect_err("a different seed must be refused")
+        .to_string();
     assert!(message.contains("seed"), "{message}");
 
-    let path = dir.path().join(trainer::resume::FILE);
+    let path = dir.path().join(FILE);
     let bytes = std::fs::read(&path).expect("checkpoint");
     std::fs::write(&path, &bytes[..bytes.len() / 2]).expect("truncate");
     let damaged = run_all(&RunConfig {
         resume: true,
         ..config(dir.path())
     });
-    let message = damaged.expect_err("a truncated checkpoint must be refused");
-    assert!(message.contains("resume checkpoint"), "{message}");
+    let error = damaged.expect_err("a truncated checkpoint must be refused");
+    assert!(
+        matches!(&error, TrainError::File { path: p, .. } if *p == path),
+        "{error}"
+    );
 }

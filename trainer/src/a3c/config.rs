@@ -1,0 +1,144 @@
+//! The choreographer's hyperparameters and reward conditions, in one place.
+
+use serde::{Deserialize, Serialize};
+
+/// The paper's two reward conditions (section IV).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reward {
+    /// `success_reward` (2 by default) when the block is at the goal at the end of the
+    /// episode, else 0.
+    Sparse,
+    /// +1 when the chosen behaviour completes, a penalty for choosing a behaviour whose
+    /// precondition does not hold, plus the sparse success reward.
+    Dense,
+}
+
+/// When the arbiter decides.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Schedule {
+    /// Every control step (the default; the deployed policy needs no phase logic).
+    EveryStep,
+    /// Only when the active behaviour's completion predicate fires (the paper's schedule).
+    OnCompletion,
+}
+
+/// A3C hyperparameters, in one place.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct A3cConfig {
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    pub learning_rate: f64,
+    pub entropy_coef: f64,
+    pub value_coef: f64,
+    pub grad_clip: f64,
+    /// Episode budget of the choreographer stage.
+    pub budget: usize,
+    /// Stop when the last `stop_evaluations` periodic deterministic evaluations all reach
+    /// `threshold` (or, when periodic evaluation is off, when the training success over the
+    /// last `window` episodes does).
+    pub window: usize,
+    pub threshold: f64,
+    pub stop_evaluations: usize,
+    pub reward: Reward,
+    pub schedule: Schedule,
+    /// Reward for success at the end of the episode (both conditions).
+    pub success_reward: f64,
+    /// Dense condition: penalty for choosing a behaviour whose precondition does not hold.
+    pub wrong_choice_penalty: f64,
+    /// Decisions per optimiser step (n-step updates, truncated backpropagation in time).
+    pub segment: usize,
+    /// Normalise each episode's advantages to zero mean and unit deviation. Right for the
+    /// dense reward, whose rewards come throughout the episode; wrong for the sparse one,
+    /// where it would turn a failed episode's uniformly bad outcome into noise of both
+    /// signs and make the early choices of a successful episode look bad.
+    pub normalize_advantages: bool,
+    /// Exploration with persistence: in training, the arbiter keeps its previous choice
+    /// with this probability and samples a new one otherwise, so early exploration tries
+    /// whole stretches of a behaviour rather than a new one every step. It falls linearly
+    /// to 0 at half the budget, so the second half trains the per-step policy that is
+    /// deployed (which always takes the most likely behaviour). The policy gradient is
+    /// taken through the mixture actually sampled (0: off).
+    pub persistence: f64,
+    /// Self-imitation (Oh et al., 2018): weight of the extra loss that replays the
+    /// arbiter's own successful episodes, pushing it toward choices whose return beat the
+    /// critic's estimate (0: off).
+    pub self_imitation: f64,
+    /// Successful episodes kept for self-imitation (the most recent ones).
+    pub self_imitation_buffer: usize,
+}
+
+impl Default for A3cConfig {
+    fn default() -> Self {
+        A3cConfig {
+            gamma: 0.5,
+            gae_lambda: 0.95,
+            learning_rate: 3e-3,
+            entropy_coef: 0.01,
+            value_coef: 0.25,
+            grad_clip: 1.0,
+            budget: 1500,
+            window: 100,
+            threshold: 0.99,
+            stop_evaluations: 2,
+            reward: Reward::Dense,
+            schedule: Schedule::EveryStep,
+            success_reward: 2.0,
+            wrong_choice_penalty: 0.5,
+            segment: 10,
+            normalize_advantages: true,
+            persistence: 0.0,
+            self_imitation: 0.0,
+            self_imitation_buffer: 64,
+        }
+    }
+}
+
+impl A3cConfig {
+    /// The persistence of choreographer episode `index`: `persistence` at the start,
+    /// falling linearly to 0 at half the budget.
+    pub fn persistence_at(&self, index: usize) -> f64 {
+        let half = (self.budget / 2).max(1) as f64;
+        self.persistence * (1.0 - index as f64 / half).max(0.0)
+    }
+
+    /// The stopping rule without periodic evaluations: the (sampled) training success over
+    /// the last `window` episodes (`window`: the most recent ones) reaches `threshold`.
+    pub fn stops_on_training(&self, window: &[bool]) -> bool {
+        let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;
+        window.len() == self.window && rolling >= self.threshold
+    }
+
+    /// The stopping rule with periodic evaluations: the deterministic policy (what ships)
+    /// reached `threshold` in each of the last `stop_evaluations` `evaluations`
+    /// ((episode, success), oldest first).
+    pub fn stops_on_evaluations(&self, evaluations: &[(usize, f64)]) -> bool {
+        let last = &evaluations[evaluations.len().saturating_sub(self.stop_evaluations)..];
+        last.len() == self.stop_evaluations && last.iter().all(|e| e.1 >= self.threshold)
+    }
+
+    /// The defaults for `reward`, in one place. Dense (the `Default`): short horizon
+    /// (γ = 0.5, its rewards are immediate), per-episode advantage normalisation. Sparse:
+    /// γ = 0.99 (the reward must reach back across the episode), no normalisation, a lower
+    /// learning rate, a smaller entropy bonus (the deployed arbiter takes the most likely
+    /// behaviour, so the sampled one must not stay undecided), persistent exploration early
+    /// on, self-imitation of the arbiter's own successes, and a budget that keeps the run
+    /// within 3,000 episodes.
+    pub fn for_reward(reward: Reward) -> A3cConfig {
+        match reward {
+            Reward::Dense => A3cConfig::default(),
+            Reward::Sparse => A3cConfig {
+                reward,
+                gamma: 0.99,
+                learning_rate: 1e-3,
+                normalize_advantages: false,
+                entropy_coef: 0.001,
+                persistence: 0.75,
+                self_imitation: 1.0,
+                budget: 2800,
+                ..A3cConfig::default()
+            },
+        }
+    }
+}

@@ -1,0 +1,175 @@
+//! One choreographer training episode: the arbiter samples behaviours (with persistent
+//! exploration early on), the chosen behaviour's head acts deterministically, and the
+//! rewards of the condition are recorded per decision.
+
+use candle_core::{D, Tensor};
+use policy_core::arch::{Behaviour, N_BEHAVIOURS};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use sim_harness::rollout::{Agent, drive_episode};
+use sim_harness::{FetchEnv, Step};
+
+use super::config::{A3cConfig, Reward, Schedule};
+use crate::error::{Result, TrainError};
+use crate::expert::{Expert, Input};
+use crate::model::{self, Model};
+
+/// What one training episode of the arbiter saw, chose and earned, one entry per decision.
+pub(super) struct Trajectory {
+    /// The persistence this episode was sampled with.
+    pub persistence: f64,
+    /// Decisions that picked a behaviour whose precondition held.
+    pub admissible: usize,
+    pub inputs: Vec<Input>,
+    pub choices: Vec<usize>,
+    /// Whether each choice could have come from persistence (it repeats the previous one).
+    pub repeats: Vec<bool>,
+    pub rewards: Vec<f64>,
+    pub success: bool,
+}
+
+/// The arbiter and heads of `model` as an [`Agent`] recording a [`Trajectory`].
+struct Choreographer<'a> {
+    model: &'a Model,
+    expert: &'a Expert,
+    config: &'a A3cConfig,
+    rng: &'a mut ChaCha8Rng,
+    traj: Trajectory,
+    h: Tensor,
+    c: Tensor,
+    active: Option<Behaviour>,
+}
+
+/// Draws an index from `probs` by inverse transform with one uniform draw (the last index
+/// if rounding leaves the sum short of the draw).
+fn sample_categorical(probs: &[f32], rng: &mut ChaCha8Rng) -> usize {
+    let u: f32 = rng.random();
+    let mut acc = 0.0;
+    for (k, p) in probs.iter().enumerate() {
+        acc += p;
+        if u < acc {
+            return k;
+        }
+    }
+    N_BEHAVIOURS - 1
+}
+
+impl Choreographer<'_> {
+    /// One arbiter decision on `input` (features `f`): the LSTM steps, a behaviour is
+    /// sampled (or kept), and its immediate reward (a dense-condition penalty) recorded.
+    fn decide(&mut self, input: &Input, f: &Tensor) -> Result<()> {
+        let (h2, c2) = self.model.lstm_step(f, &self.h, &self.c)?;
+        let (logits, _) = self.model.actor_critic(&h2)?;
+        let probs = candle_nn::ops::softmax(&logits, D::Minus1)
+            .and_then(|p| p.flatten_all()?.to_vec1::<f32>())?;
+        let persistence = self.traj.persistence;
+        let previous = self.traj.choices.last().copied();
+        let keep = match previous {
+            Some(_) if persistence > 0.0 => self.rng.random::<f64>() < persistence,
+            _ => false,
+        };
+        let choice = match previous {
+            Some(p) if keep => p,
+            _ => sample_categorical(&probs, self.rng),
+        };
+        self.traj.repeats.push(previous == Some(choice));
+        let behaviour =
+            Behaviour::from_index(choice).ok_or(TrainError::Invariant("bad behaviour index"))?;
+        let admissible = self.expert.precondition(behaviour, input);
+        let penalty = match self.config.reward {
+            Reward::Dense if !admissible => -self.config.wrong_choice_penalty,
+            _ => 0.0,
+        };
+        self.traj.admissible += usize::from(admissible);
+        self.traj.inputs.push(*input);
+        self.traj.choices.push(choice);
+        self.traj.rewards.push(penalty);
+        self.active = Some(behaviour);
+        self.h = h2;
+        self.c = c2;
+        Ok(())
+    }
+}
+
+impl Agent for Choreographer<'_> {
+    type Error = TrainError;
+
+    fn act(&mut self, input: &Input) -> Result<[f32; 5]> {
+        let f = self.model.features(&model::input_tensor(input)?)?;
+        let decide = match (self.config.schedule, self.active) {
+            (Schedule::EveryStep, _) | (_, None) => true,
+            (Schedule::OnCompletion, Some(b)) => self.expert.done(b, input),
+        };
+        if decide {
+            self.decide(input, &f)?;
+        }
+        let behaviour = self
+            .active
+            .ok_or(TrainError::Invariant("no active behaviour"))?;
+        let (mean, _) = self.model.head(behaviour.head(), &f)?;
+        let action: Vec<f32> = mean
+            .tanh()
+            .and_then(|t| t.flatten_all()?.to_vec1::<f32>())?;
+        Ok(std::array::from_fn(|k| action[k]))
+    }
+
+    /// Dense condition: +1 on the decision whose behaviour completed in this step.
+    fn observe(&mut self, input: &Input, step: &Step) -> Result<()> {
+        if let Some(behaviour) = self.active {
+            let next = step.observation.policy_input();
+            let completed =
+                !self.expert.done(behaviour, input) && self.expert.done(behaviour, &next);
+            if let Some(r) = self.traj.rewards.last_mut()
+                && self.config.reward == Reward::Dense
+                && completed
+            {
+                *r += 1.0;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs one episode from `seed` with the arbiter sampling behaviours (persistence
+/// `persistence`); returns the trajectory and the simulator seconds.
+///
+/// # Errors
+/// A tensor or simulator error.
+pub(super) fn rollout(
+    model: &Model,
+    env: &mut FetchEnv,
+    expert: &Expert,
+    config: &A3cConfig,
+    persistence: f64,
+    seed: u64,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Trajectory, f64)> {
+    let (h, c) = Model::zero_state()?;
+    let mut agent = Choreographer {
+        model,
+        expert,
+        config,
+        rng,
+        traj: Trajectory {
+            persistence,
+            admissible: 0,
+            inputs: Vec::new(),
+            choices: Vec::new(),
+            repeats: Vec::new(),
+            rewards: Vec::new(),
+            success: false,
+        },
+        h,
+        c,
+        active: None,
+    };
+    let end = drive_episode(env, &mut agent, seed)?;
+    let mut traj = agent.traj;
+    traj.success = end.success;
+    if let Some(r) = traj.rewards.last_mut()
+        && traj.success
+    {
+        *r += config.success_reward;
+    }
+    Ok((traj, end.env_time_s))
+}

@@ -1,0 +1,98 @@
+//! Behaviour cloning's hyperparameters and the five strategies of the paper's Table I.
+
+use policy_core::arch::Head;
+use serde::{Deserialize, Serialize};
+
+/// The five strategies of the paper's Table I.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Strategy {
+    Sequential,
+    SequentialFreeze,
+    Separate,
+    SeparateFreeze,
+    EndToEnd,
+}
+
+impl Strategy {
+    pub const ALL: [Strategy; 5] = [
+        Strategy::Sequential,
+        Strategy::SequentialFreeze,
+        Strategy::Separate,
+        Strategy::SeparateFreeze,
+        Strategy::EndToEnd,
+    ];
+
+    /// The strategy's command-line and report name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Sequential => "sequential",
+            Strategy::SequentialFreeze => "sequential-freeze",
+            Strategy::Separate => "separate",
+            Strategy::SeparateFreeze => "separate-freeze",
+            Strategy::EndToEnd => "end-to-end",
+        }
+    }
+
+    /// Later stages keep the features the first stage learnt.
+    pub fn freezes(self) -> bool {
+        matches!(self, Strategy::SequentialFreeze | Strategy::SeparateFreeze)
+    }
+
+    /// Phases whose head is learnt are driven by it (else by the expert).
+    pub fn sequential(self) -> bool {
+        matches!(self, Strategy::Sequential | Strategy::SequentialFreeze)
+    }
+
+    /// The heads trained, in order.
+    pub fn stages(self) -> &'static [Head] {
+        match self {
+            Strategy::EndToEnd => &[Head::EndToEnd],
+            _ => &[Head::Approach, Head::Grasp, Head::Retract],
+        }
+    }
+}
+
+/// Behaviour-cloning hyperparameters, in one place.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BcConfig {
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    /// Adam steps after each episode.
+    pub updates_per_episode: usize,
+    /// Pure-expert episodes that fix the observation normaliser and seed the datasets
+    /// (counted in the first stage's budget).
+    pub warmup_episodes: usize,
+    /// A stage stops when its success over the last `window` episodes reaches `threshold`.
+    pub window: usize,
+    pub threshold: f64,
+    /// Or when it has used this many episodes.
+    pub stage_budget: usize,
+    /// Sample the learner's actions in training rollouts (else tanh(mean), as deployed, so
+    /// a stage's success is the deployed behaviour's success).
+    pub explore: bool,
+}
+
+impl BcConfig {
+    /// The stopping rule of a stage: its success over the last `window` episodes
+    /// (`window`: the most recent ones) reaches `threshold`.
+    pub fn saturated(&self, window: &[bool]) -> bool {
+        let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;
+        window.len() == self.window && rolling >= self.threshold
+    }
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        BcConfig {
+            learning_rate: 1e-3,
+            batch_size: 256,
+            updates_per_episode: 40,
+            warmup_episodes: 10,
+            window: 30,
+            threshold: 0.97,
+            stage_budget: 400,
+            explore: false,
+        }
+    }
+}

@@ -1,0 +1,87 @@
+//! The trainer's one error type: every fallible trainer function returns [`Result`].
+
+use std::path::PathBuf;
+
+/// Everything that can stop a training run, an evaluation or a report.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// A tensor operation failed (shape mismatch, missing parameter, ...).
+    #[error("tensor operation: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// The simulator refused (missing assets, bad action, worker panic, ...).
+    #[error(transparent)]
+    Sim(#[from] sim_harness::SimError),
+    /// A checkpoint or blob could not be built, read or written.
+    #[error(transparent)]
+    Export(#[from] export::ExportError),
+    /// An atomic write failed (the error names the file).
+    #[error(transparent)]
+    Write(#[from] atomic_file::Error),
+    /// A file could not be read or a directory created.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A JSON record (configuration, summary, progress) did not encode or parse.
+    #[error("{}: {source}", path.display())]
+    Json {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A file (resume checkpoint, earlier run's summary, CSV) is unusable or was not
+    /// written; `path` is the file.
+    #[error("{}: {problem}", path.display())]
+    File { path: PathBuf, problem: String },
+    /// policy-core refused a blob.
+    #[error("{what} is not a valid policy blob: {problem}")]
+    Blob { what: String, problem: String },
+    /// A state restored from a checkpoint does not fit the run continuing it.
+    #[error("resume checkpoint: {0}")]
+    Restore(String),
+    /// An internal invariant did not hold (a bug, not bad input).
+    #[error("internal error: {0}")]
+    Invariant(&'static str),
+    /// A command-line value is not one the trainer knows.
+    #[error("{0}")]
+    Usage(String),
+    /// A choreographer worker thread panicked or poisoned the shared state.
+    #[error("an A3C worker thread panicked")]
+    WorkerPanicked,
+    /// The test seam `RunConfig::halt_after` stopped the run after a checkpoint.
+    #[error("halted after the checkpoint at {0} training episodes")]
+    Halted(usize),
+}
+
+/// The trainer's result type.
+pub type Result<T> = std::result::Result<T, TrainError>;
+
+impl TrainError {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> TrainError {
+        let path = path.into();
+        move |source| TrainError::Io { path, source }
+    }
+
+    /// A JSON error on `path`.
+    pub fn json(path: impl Into<PathBuf>) -> impl FnOnce(serde_json::Error) -> TrainError {
+        let path = path.into();
+        move |source| TrainError::Json { path, source }
+    }
+
+    /// A problem with the file at `path`.
+    pub fn file(path: impl Into<PathBuf>, problem: impl Into<String>) -> TrainError {
+        TrainError::File {
+            path: path.into(),
+            problem: problem.into(),
+        }
+    }
+}
+
+impl<T> From<std::sync::PoisonError<T>> for TrainError {
+    fn from(_: std::sync::PoisonError<T>) -> Self {
+        TrainError::WorkerPanicked
+    }
+}

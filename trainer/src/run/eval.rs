@@ -1,0 +1,95 @@
+//! The run's evaluations: every model is encoded to a blob (with the run's metadata) and
+//! evaluated through policy-core on evaluation seeds; the time spent is added to the
+//! run's clocks.
+
+use std::time::Instant;
+
+use export::{Checkpoint, Meta, Precision};
+use policy_core::arch::{Head, ModelKind};
+use sim_harness::Scene;
+
+use super::RunConfig;
+use super::record::Checkpointer;
+use crate::error::Result;
+use crate::evaluate::{EvalReport, Evaluation, Sequencing};
+use crate::expert::Expert;
+use crate::model::{Model, OBS_CLIP};
+
+/// The blob metadata of a model of `kind` trained by `config`.
+pub fn meta(config: &RunConfig, kind: ModelKind) -> Meta {
+    let mut meta = Meta::untrained(config.task.name(), config.object.name(), OBS_CLIP);
+    meta.model_kind = Some(kind.name().to_string());
+    meta.training = serde_json::to_value(config).unwrap_or(serde_json::Value::Null);
+    meta.seeds = serde_json::json!({ "run": config.seed });
+    meta
+}
+
+/// What the run evaluates with.
+pub struct Evaluator<'a> {
+    pub config: &'a RunConfig,
+    pub scene: &'a Scene,
+    pub expert: Expert,
+    pub clock: &'a Checkpointer<'a>,
+}
+
+impl Evaluator<'_> {
+    /// `model` as a checkpoint of `kind` and its blob at `precision`.
+    ///
+    /// # Errors
+    /// A tensor or export error.
+    pub fn blob(
+        &self,
+        model: &Model,
+        kind: ModelKind,
+        precision: Precision,
+    ) -> Result<(Checkpoint, Vec<u8>)> {
+        let checkpoint = model.checkpoint(kind, meta(self.config, kind))?;
+        let blob = export::encode(&checkpoint, precision)?;
+        Ok((checkpoint, blob))
+    }
+
+    /// Evaluates `blob` on the first `episodes` evaluation seeds, timed.
+    ///
+    /// # Errors
+    /// An invalid blob or a simulator error.
+    pub fn run(&self, blob: &[u8], sequencing: Sequencing, episodes: usize) -> Result<EvalReport> {
+        let t = Instant::now();
+        let report = Evaluation {
+            scene: self.scene,
+            task: self.config.task,
+            sequencing,
+            seed: self.config.seed,
+            episodes,
+            offset: 0,
+            threads: self.config.threads,
+        }
+        .report(blob)?;
+        self.clock
+            .add_eval_time(t.elapsed().as_secs_f64(), report.env_time_s);
+        Ok(report)
+    }
+
+    /// The periodic success of `model` as a behaviour-cloning stage leaves it.
+    ///
+    /// # Errors
+    /// As [`Evaluator::run`].
+    pub fn behaviours(&self, model: &Model, head: Head) -> Result<f64> {
+        let (kind, sequencing) = match head {
+            Head::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
+            _ => (ModelKind::Behaviours, Sequencing::Expert(self.expert)),
+        };
+        let (_, blob) = self.blob(model, kind, Precision::F32)?;
+        let episodes = self.config.periodic_eval_episodes;
+        Ok(self.run(&blob, sequencing, episodes)?.success_rate)
+    }
+
+    /// The periodic success of `model` with its arbiter deciding.
+    ///
+    /// # Errors
+    /// As [`Evaluator::run`].
+    pub fn deployed(&self, model: &Model) -> Result<f64> {
+        let (_, blob) = self.blob(model, ModelKind::Deployed, Precision::F32)?;
+        let episodes = self.config.periodic_eval_episodes;
+        Ok(self.run(&blob, Sequencing::Arbiter, episodes)?.success_rate)
+    }
+}

@@ -1,0 +1,154 @@
+//! `trainer all`: behaviours → choreographer → export → final evaluation, into a run
+//! directory (DESIGN.md): config.json, metrics.csv, checkpoints/, plots/, the two blobs and
+//! summary.json. Every file is written atomically.
+//!
+//! [`run_all`] is the run as its stages ([`stages`]); the run's record and clocks are in
+//! [`record`], its evaluations in [`eval`], its reports in [`output`].
+
+pub mod eval;
+pub mod output;
+pub mod record;
+pub mod stages;
+
+use std::path::PathBuf;
+
+use policy_core::arch::{Head, ModelKind};
+use serde::Serialize;
+use sim_harness::{Object, Scene, Task};
+
+pub use output::{StageEpisodes, Summary};
+
+use crate::a3c::{A3cConfig, Reward};
+use crate::bc::{BcConfig, BcSetup, Strategy};
+use crate::error::{Result, TrainError};
+use crate::evaluate::Sequencing;
+use crate::expert::{Expert, ExpertConfig};
+use eval::Evaluator;
+use output::{Metrics, write_json};
+use record::Checkpointer;
+
+/// Everything a run is configured by (written to config.json).
+#[derive(Clone, Debug, Serialize)]
+pub struct RunConfig {
+    pub task: Task,
+    pub object: Object,
+    pub strategy: Strategy,
+    pub reward: Reward,
+    pub seed: u64,
+    pub threads: usize,
+    pub bc: BcConfig,
+    pub a3c: A3cConfig,
+    /// Periodic deterministic evaluation every this many training episodes (0: off).
+    pub eval_every: usize,
+    pub periodic_eval_episodes: usize,
+    pub final_eval_episodes: usize,
+    /// Train the choreographer after the behaviours (`trainer all`); without it the run
+    /// stops after behaviour cloning and exports the behaviours (`trainer behaviours`).
+    pub choreographer: bool,
+    /// Start from the behaviours of this earlier run directory instead of cloning them
+    /// (`trainer choreographer --from DIR`).
+    pub behaviours_from: Option<PathBuf>,
+    /// A resume checkpoint every this many training episodes, and at the end of every
+    /// behaviour-cloning stage (0: none).
+    pub checkpoint_every: usize,
+    #[serde(skip)]
+    pub out: PathBuf,
+    /// Continue from the run directory's resume checkpoint (`--resume`).
+    #[serde(skip)]
+    pub resume: bool,
+    /// Test seam: fail right after writing the first checkpoint at or beyond this many
+    /// training episodes, as a kill would leave the run directory.
+    #[serde(skip)]
+    pub halt_after: Option<usize>,
+}
+
+/// Runs the whole pipeline and returns the summary.
+///
+/// # Errors
+/// The first error of any stage: simulator, tensor, export, evaluation, checkpoint or
+/// write (naming the file).
+pub fn run_all(config: &RunConfig) -> Result<Summary> {
+    let out = &config.out;
+    for dir in [out.clone(), out.join("checkpoints"), out.join("plots")] {
+        std::fs::create_dir_all(&dir).map_err(TrainError::io(&dir))?;
+    }
+    let snapshot = match config.resume {
+        true => record::load(config)?,
+        false => None,
+    };
+    write_json(&out.join("config.json"), config)?;
+    let clock = Checkpointer::new(config, snapshot.as_ref().map(|s| &s.progress));
+    let scene = Scene::load(config.object)?;
+    let expert = Expert::new(
+        config.object,
+        scene.initial().height_offset,
+        ExpertConfig::default(),
+    );
+    let eval = Evaluator {
+        config,
+        scene: &scene,
+        expert,
+        clock: &clock,
+    };
+    let setup = BcSetup {
+        scene: &scene,
+        task: config.task,
+        strategy: config.strategy,
+        config: config.bc.clone(),
+        expert,
+        seed: config.seed,
+    };
+
+    let bc = stages::behaviours(setup, snapshot.as_ref(), &eval, &clock)?;
+    let mut episodes = StageEpisodes::of_behaviours(&bc.stages);
+    let mut train_env_time_s = bc.env_time_s;
+    let mut metrics = Metrics::default();
+    metrics.behaviours(config, &bc);
+    let (kind, sequencing, behaviours_success) = if config.strategy == Strategy::EndToEnd {
+        (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd), None)
+    } else {
+        let composed = stages::export_behaviours(&bc, &eval, out)?;
+        if config.choreographer {
+            let choreo = stages::choreographer(&bc, snapshot.as_ref(), &eval, &clock)?;
+            episodes.choreographer = choreo.episodes;
+            train_env_time_s += choreo.env_time_s;
+            metrics.choreographer(&choreo);
+            (ModelKind::Deployed, Sequencing::Arbiter, Some(composed))
+        } else {
+            (
+                ModelKind::Behaviours,
+                Sequencing::Expert(expert),
+                Some(composed),
+            )
+        }
+    };
+    metrics.periodic_evaluations(&bc);
+    let shipped = stages::ship(&bc, kind, sequencing, &eval, out)?;
+    metrics.write(config, out)?;
+
+    let eval_time = clock.eval_time();
+    let summary = Summary {
+        task: config.task.name().into(),
+        object: config.object.name().into(),
+        strategy: config.strategy.name().into(),
+        reward: format!("{:?}", config.reward).to_lowercase(),
+        seed: config.seed,
+        threads: config.threads,
+        train_episodes_total: episodes.total(),
+        train_episodes_by_stage: episodes,
+        eval_episodes: shipped.f32_eval.episodes,
+        eval_success_rate: shipped.f32_eval.success_rate,
+        eval_ci95: shipped.f32_eval.ci95,
+        eval_success_rate_int8: shipped.int8_eval.success_rate,
+        behaviours_expert_sequenced_success: behaviours_success,
+        sim_faults: shipped.f32_eval.sim_faults,
+        blob_bytes_f32: shipped.f32_bytes,
+        blob_bytes_int8: shipped.int8_bytes,
+        wall_clock_s: clock.wall_clock_s(),
+        env_time_s: train_env_time_s + eval_time.env_s,
+        train_env_time_s,
+        eval_wall_s: eval_time.wall_s,
+    };
+    write_json(&out.join("summary.json"), &summary)?;
+    Ok(summary)
+}

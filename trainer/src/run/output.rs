@@ -1,0 +1,194 @@
+//! What a run leaves besides checkpoints: metrics.csv, plots/success.svg, summary.json.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::a3c::ChoreoResult;
+use crate::bc::{BcTrainer, StageResult};
+use crate::error::{Result, TrainError};
+use crate::plot::{Series, line_plot};
+
+use super::RunConfig;
+
+/// summary.json (field names fixed by the trainer issue).
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub task: String,
+    pub object: String,
+    pub strategy: String,
+    pub reward: String,
+    pub seed: u64,
+    pub threads: usize,
+    pub train_episodes_total: usize,
+    pub train_episodes_by_stage: StageEpisodes,
+    pub eval_episodes: usize,
+    pub eval_success_rate: f64,
+    pub eval_ci95: [f64; 2],
+    pub eval_success_rate_int8: f64,
+    /// The learnt behaviours sequenced by the expert's phase logic, before the choreographer.
+    pub behaviours_expert_sequenced_success: Option<f64>,
+    pub sim_faults: usize,
+    pub blob_bytes_f32: usize,
+    pub blob_bytes_int8: usize,
+    pub wall_clock_s: f64,
+    /// Simulator time of every episode this run simulated (training and evaluation),
+    /// summed over threads; `env_time_s / wall_clock_s` is the environment's share.
+    pub env_time_s: f64,
+    /// The training episodes' part of `env_time_s`.
+    pub train_env_time_s: f64,
+    /// Wall-clock spent in periodic and final evaluations (included in wall_clock_s).
+    pub eval_wall_s: f64,
+}
+
+/// Training episodes by stage (summary.json).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageEpisodes {
+    pub approach: usize,
+    pub grasp: usize,
+    pub retract: usize,
+    pub end_to_end: usize,
+    pub choreographer: usize,
+}
+
+impl StageEpisodes {
+    /// The behaviour-cloning stages' episodes (no choreographer yet).
+    pub fn of_behaviours(stages: &[StageResult]) -> StageEpisodes {
+        let mut out = StageEpisodes::default();
+        for s in stages {
+            match s.head.as_str() {
+                "approach" => out.approach = s.episodes,
+                "grasp" => out.grasp = s.episodes,
+                "retract" => out.retract = s.episodes,
+                _ => out.end_to_end = s.episodes,
+            }
+        }
+        out
+    }
+
+    /// Every stage's episodes.
+    pub fn total(&self) -> usize {
+        self.approach + self.grasp + self.retract + self.end_to_end + self.choreographer
+    }
+}
+
+/// One row of metrics.csv. Numbers are formatted here (fixed decimals), so the file's
+/// bytes do not depend on a float printer.
+#[derive(Serialize)]
+struct MetricsRow {
+    stage: String,
+    episode: usize,
+    train_success: u8,
+    rolling_success: String,
+    loss: String,
+    /// The periodic evaluation made after this episode (empty if none).
+    eval_success: String,
+    /// Choreographer only: share of admissible choices.
+    admissible_share: String,
+}
+
+/// metrics.csv and the success plot, filled stage by stage.
+#[derive(Default)]
+pub struct Metrics {
+    rows: Vec<MetricsRow>,
+    series: Vec<Series>,
+}
+
+/// The metrics.csv cell of the periodic evaluation made after `episode` (empty if none).
+fn eval_cell(evaluations: &[(usize, f64)], episode: usize) -> String {
+    evaluations
+        .iter()
+        .find(|e| e.0 == episode)
+        .map(|e| e.1.to_string())
+        .unwrap_or_default()
+}
+
+impl Metrics {
+    /// The behaviour-cloning episodes, one series per stage of `config`'s strategy.
+    pub fn behaviours(&mut self, config: &RunConfig, bc: &BcTrainer) {
+        let evaluations: Vec<(usize, f64)> = bc.evaluations.iter().map(|e| (e.0, e.2)).collect();
+        self.rows.extend(bc.log.iter().map(|l| MetricsRow {
+            stage: l.stage.clone(),
+            episode: l.episode,
+            train_success: u8::from(l.stage_success),
+            rolling_success: format!("{:.4}", l.rolling_success),
+            loss: format!("{:.6}", l.loss),
+            eval_success: eval_cell(&evaluations, l.episode),
+            admissible_share: String::new(),
+        }));
+        for &head in config.strategy.stages() {
+            let points = bc
+                .log
+                .iter()
+                .filter(|l| l.stage == head.name())
+                .map(|l| (l.episode as f64, l.rolling_success))
+                .collect();
+            self.series.push(Series {
+                name: format!("{} (rolling)", head.name()),
+                points,
+            });
+        }
+    }
+
+    /// The choreographer's episodes.
+    pub fn choreographer(&mut self, choreo: &ChoreoResult) {
+        self.rows.extend(choreo.log.iter().map(|l| MetricsRow {
+            stage: "choreographer".into(),
+            episode: l.episode,
+            train_success: u8::from(l.success),
+            rolling_success: format!("{:.4}", l.rolling_success),
+            loss: format!("{:.6}", l.loss),
+            eval_success: eval_cell(&choreo.evaluations, l.episode),
+            admissible_share: format!("{:.3}", l.admissible_share),
+        }));
+        self.series.push(Series {
+            name: "choreographer (rolling)".into(),
+            points: choreo
+                .log
+                .iter()
+                .map(|l| (l.episode as f64, l.rolling_success))
+                .collect(),
+        });
+    }
+
+    /// The behaviour-cloning periodic evaluations as one more plot series.
+    pub fn periodic_evaluations(&mut self, bc: &BcTrainer) {
+        let mut points: Vec<(f64, f64)> =
+            bc.evaluations.iter().map(|e| (e.0 as f64, e.2)).collect();
+        if !points.is_empty() {
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            self.series.push(Series {
+                name: "periodic eval".into(),
+                points,
+            });
+        }
+    }
+
+    /// Writes metrics.csv and plots/success.svg under `out`.
+    ///
+    /// # Errors
+    /// A write error naming the file.
+    pub fn write(&self, config: &RunConfig, out: &Path) -> Result<()> {
+        crate::table::write_csv(&out.join("metrics.csv"), &self.rows)?;
+        let title = format!(
+            "{} / {} / {}: success vs training episodes",
+            config.task.name(),
+            config.object.name(),
+            config.strategy.name()
+        );
+        let svg = line_plot(&title, "training episodes", "success rate", &self.series);
+        Ok(atomic_file::write(
+            &out.join("plots/success.svg"),
+            svg.as_bytes(),
+        )?)
+    }
+}
+
+/// Writes `value` as pretty JSON (with a final newline) to `path`, atomically.
+///
+/// # Errors
+/// An encoding or write error naming `path`.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(TrainError::json(path))?;
+    Ok(atomic_file::write(path, format!("{text}\n").as_bytes())?)
+}
