@@ -121,6 +121,46 @@ impl Counters {
             .saturating_add(self.malformed)
             .saturating_add(self.oversized)
     }
+
+    /// Adds `other`'s counts to these, saturating (the host sums the firmwares of a run).
+    pub fn merge(&mut self, other: &Counters) {
+        // Destructured so that a new counter cannot be forgotten here.
+        let Counters {
+            frames_rx,
+            frames_ok,
+            cobs_errors,
+            crc_errors,
+            non_canonical,
+            version_errors,
+            malformed,
+            oversized,
+            unexpected,
+            gaps,
+            frames_missed,
+            stale,
+            refused,
+            steps,
+            resets,
+            encode_errors,
+        } = *other;
+        let add = |a: &mut u32, b: u32| *a = a.saturating_add(b);
+        add(&mut self.frames_rx, frames_rx);
+        add(&mut self.frames_ok, frames_ok);
+        add(&mut self.cobs_errors, cobs_errors);
+        add(&mut self.crc_errors, crc_errors);
+        add(&mut self.non_canonical, non_canonical);
+        add(&mut self.version_errors, version_errors);
+        add(&mut self.malformed, malformed);
+        add(&mut self.oversized, oversized);
+        add(&mut self.unexpected, unexpected);
+        add(&mut self.gaps, gaps);
+        add(&mut self.frames_missed, frames_missed);
+        add(&mut self.stale, stale);
+        add(&mut self.refused, refused);
+        add(&mut self.steps, steps);
+        add(&mut self.resets, resets);
+        add(&mut self.encode_errors, encode_errors);
+    }
 }
 
 /// What a frame carries. The discriminant is postcard's varint variant index, so new

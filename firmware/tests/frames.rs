@@ -295,11 +295,109 @@ fn splitter_bounds_memory_and_resynchronises() {
     assert_eq!(events, vec![None, Some(frame.clone()), Some(frame)]);
 }
 
+/// CRC-32/ISO-HDLC, bit by bit, as PROTOCOL.md defines it (independent of the `crc` crate
+/// the firmware uses).
+fn spec_crc32(bytes: &[u8]) -> u32 {
+    let mut crc = 0xFFFF_FFFFu32;
+    for &b in bytes {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 == 1 {
+                (crc >> 1) ^ 0xEDB8_8320 // 0x04C11DB7 reflected
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+/// LEB128, as postcard writes a `u32` varint.
+fn spec_varint(mut v: u32, out: &mut Vec<u8>) {
+    loop {
+        let byte = (v & 0x7f) as u8;
+        v >>= 7;
+        if v == 0 {
+            out.push(byte);
+            return;
+        }
+        out.push(byte | 0x80);
+    }
+}
+
+/// COBS of `data` (blocks of at most 254 non-zero bytes), then the `0x00` terminator.
+fn spec_cobs(data: &[u8]) -> Vec<u8> {
+    let mut out = vec![0u8];
+    let mut code_at = 0;
+    for &b in data {
+        if b != 0 {
+            out.push(b);
+        }
+        let len = out.len() - code_at;
+        if b == 0 || len == 0xFF {
+            out[code_at] = len as u8;
+            code_at = out.len();
+            out.push(0);
+        }
+    }
+    out[code_at] = (out.len() - code_at) as u8;
+    out.push(0);
+    out
+}
+
+/// A frame assembled from PROTOCOL.md's envelope table: version, seq, payload length and
+/// bytes, CRC over all of them, COBS, terminator.
+fn spec_frame(seq: u32, payload: &[u8]) -> Vec<u8> {
+    let mut env = vec![frame::VERSION];
+    spec_varint(seq, &mut env);
+    spec_varint(payload.len() as u32, &mut env);
+    env.extend_from_slice(payload);
+    let crc = spec_crc32(&env);
+    env.extend_from_slice(&crc.to_le_bytes());
+    spec_cobs(&env)
+}
+
+fn f32s(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
 #[test]
-fn print_golden_frames() {
-    // `cargo test -p firmware --test frames print_golden -- --nocapture` prints the table
-    // for PROTOCOL.md.
-    for (name, seq, p) in golden_cases() {
-        println!("golden {name}: {}", hex(&encode(seq, &p)));
+fn the_encoder_builds_frames_as_protocol_md_specifies_them() {
+    // The worked example's CRC, so the helper itself is checked against the page.
+    assert_eq!(spec_crc32(&[0x01, 0x01, 0x01, 0x00]), 0x8121_e30f);
+    let action = [0.5, -0.25, 0.0, 1.0, -1.0];
+    let mut action_bytes = vec![5];
+    action_bytes.extend(f32s(&action));
+    action_bytes.extend([0x01, 0x01, 0x00]); // Some(1), status Ok
+    let mut obs_bytes = vec![4];
+    obs_bytes.extend(f32s(&obs_ramp()));
+    let cases: Vec<(u32, Payload, Vec<u8>)> = vec![
+        (1, Payload::Hello, vec![0]),
+        (2, Payload::Reset, vec![2]),
+        (2, Payload::ResetAck, vec![3]),
+        (300, Payload::GetStats, vec![6]),
+        (u32::MAX, Payload::Hello, vec![0]),
+        (3, Payload::Observation(obs_ramp()), obs_bytes),
+        (
+            3,
+            Payload::Action {
+                action,
+                behaviour: Some(1),
+                status: Status::Ok,
+            },
+            action_bytes,
+        ),
+    ];
+    for (seq, payload, bytes) in cases {
+        let want = spec_frame(seq, &bytes);
+        assert_eq!(
+            hex(&encode(seq, &payload)),
+            hex(&want),
+            "{payload:?} at seq {seq}"
+        );
+        assert_eq!(
+            frame::decode(&want[..want.len() - 1]).map(|f| f.seq),
+            Ok(seq)
+        );
     }
 }

@@ -10,9 +10,10 @@ use firmware::frame::{self, MAX_FRAME, NackReason, Payload};
 use policy_core::{ModelKind, Precision};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim_harness::faults::{self, Faults, RunConfig};
 use sim_harness::link::{ControllerSpec, LinkOptions};
+use sim_harness::linked::{self, Faults, RunConfig};
 use sim_harness::parity::{self, ParityConfig, Thresholds};
+use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Scene, Task};
 
 const HOST: &str = env!("CARGO_BIN_EXE_firmware-host");
@@ -118,7 +119,7 @@ fn firmware_host_refuses_bad_blobs_and_usage() {
     }
 }
 
-fn run(controller: &ControllerSpec, blob: &[u8], faults: Faults, seeds: &[u64]) -> faults::Run {
+fn run(controller: &ControllerSpec, blob: &[u8], faults: Faults, seeds: &[u64]) -> linked::Run {
     let cfg = RunConfig {
         scene: scene(),
         task: Task::Rotated,
@@ -129,12 +130,12 @@ fn run(controller: &ControllerSpec, blob: &[u8], faults: Faults, seeds: &[u64]) 
         fault_seed: 5,
         threads: 2,
     };
-    faults::run_linked(&cfg, seeds).unwrap()
+    linked::run_linked(&cfg, seeds).unwrap()
 }
 
 #[test]
 fn exec_controller_matches_inproc_bit_for_bit() {
-    let seeds = faults::episode_seeds(1, 4);
+    let seeds = harness_episode_seeds(1, 4);
     for kind in [ModelKind::Deployed, ModelKind::EndToEnd] {
         let (path, blob) = blob_file(kind, Precision::Int8);
         let inproc = run(&ControllerSpec::Inproc, &blob, Faults::default(), &seeds);
@@ -163,7 +164,7 @@ fn exec_controller_matches_inproc_bit_for_bit() {
 #[test]
 fn exec_controller_detects_every_corruption_and_survives_drops() {
     let (path, blob) = blob_file(ModelKind::Deployed, Precision::Int8);
-    let seeds = faults::episode_seeds(2, 3);
+    let seeds = harness_episode_seeds(2, 3);
     let faults = Faults {
         drop_prob: 0.1,
         corrupt_prob: 0.2,
@@ -193,7 +194,7 @@ fn exec_controller_detects_every_corruption_and_survives_drops() {
 fn parity_over_exec_equals_parity_in_process() {
     let (i8_path, candidate) = blob_file(ModelKind::Deployed, Precision::Int8);
     let (_, reference) = blob_file(ModelKind::Deployed, Precision::F32);
-    let seeds = faults::episode_seeds(3, 4);
+    let seeds = harness_episode_seeds(3, 4);
     let report = |controller: &ControllerSpec| {
         let cfg = ParityConfig {
             scene: scene(),
@@ -258,7 +259,7 @@ fn serial_controller_over_a_pty_matches_inproc() {
     let mut out = std::io::BufReader::new(py.stdout.take().unwrap());
     std::io::BufRead::read_line(&mut out, &mut line).unwrap();
     let tty = PathBuf::from(line.trim());
-    let seeds = faults::episode_seeds(6, 2);
+    let seeds = harness_episode_seeds(6, 2);
     let inproc = run(&ControllerSpec::Inproc, &blob, Faults::default(), &seeds);
     let serial = run(
         &ControllerSpec::Serial(tty),

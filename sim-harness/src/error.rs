@@ -35,3 +35,39 @@ pub enum SimError {
         source: std::io::Error,
     },
 }
+
+/// The workspace's atomic write failed; the path is the file that was to be written.
+impl From<atomic_file::Error> for SimError {
+    fn from(e: atomic_file::Error) -> Self {
+        SimError::Io {
+            path: e.path,
+            source: e.source,
+        }
+    }
+}
+
+/// Errors of closed-loop runs over a link, parity and fault sweeps.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Link(#[from] crate::link::LinkError),
+    #[error("{path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Blob {
+        path: PathBuf,
+        source: policy_core::BlobError,
+    },
+    #[error(transparent)]
+    Write(#[from] atomic_file::Error),
+    /// A report could not be rendered (CSV, JSON or SVG); names the file.
+    #[error("{file}: {reason}")]
+    Render { file: &'static str, reason: String },
+    #[error("{0}")]
+    Invalid(String),
+}

@@ -9,6 +9,7 @@ pub mod error;
 pub mod faults;
 pub mod layout;
 pub mod link;
+pub mod linked;
 pub mod parity;
 pub mod rollout;
 pub mod scenario;
@@ -16,5 +17,5 @@ pub mod scene;
 pub mod seeds;
 
 pub use env::{FetchEnv, InitialConditions, Observation, RewardKind, SimFault, Step, Task};
-pub use error::SimError;
+pub use error::{RunError, SimError};
 pub use scene::{Object, Scene};

@@ -6,11 +6,13 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
-use sim_harness::faults::{self, FaultKind, RunConfig, RunError};
+use sim_harness::faults::{self, FaultKind};
 use sim_harness::link::{ControllerSpec, LinkOptions};
+use sim_harness::linked::{self, Faults, RunConfig};
 use sim_harness::parity::{self, ParityConfig, Thresholds};
 use sim_harness::scenario::{self, Scenario};
-use sim_harness::{FetchEnv, Object, RewardKind, Scene, SimError, Task};
+use sim_harness::seeds::harness_episode_seeds;
+use sim_harness::{FetchEnv, Object, RewardKind, RunError, Scene, Task};
 
 #[derive(Parser)]
 #[command(
@@ -132,10 +134,6 @@ impl RunArgs {
     }
 }
 
-fn write(path: &std::path::Path, text: &str) -> Result<(), RunError> {
-    Ok(scenario::write_atomically(path, text.as_bytes())?)
-}
-
 fn parity_cmd(cmd: Command) -> Result<ExitCode, RunError> {
     let Command::Parity {
         blob,
@@ -150,8 +148,8 @@ fn parity_cmd(cmd: Command) -> Result<ExitCode, RunError> {
     else {
         return Ok(ExitCode::FAILURE);
     };
-    let candidate = faults::read_blob(&blob)?;
-    let reference = faults::read_blob(&reference)?;
+    let candidate = linked::read_blob(&blob)?;
+    let reference = linked::read_blob(&reference)?;
     let controller = run.controller("inproc")?;
     let (task, scene) = run.scene()?;
     let cfg = ParityConfig {
@@ -167,10 +165,10 @@ fn parity_cmd(cmd: Command) -> Result<ExitCode, RunError> {
             min_agreement,
         },
     };
-    let report = parity::run(&cfg, seed, &faults::episode_seeds(seed, episodes))?;
+    let report = parity::run(&cfg, seed, &harness_episode_seeds(seed, episodes))?;
     let json =
         serde_json::to_string_pretty(&report).map_err(|e| RunError::Invalid(e.to_string()))?;
-    write(&out, &(json + "\n"))?;
+    atomic_file::write(&out, (json + "\n").as_bytes())?;
     eprintln!(
         "parity: {} episodes, reference {:.1} %, candidate {:.1} % ({:+.2} pp), agreement {:.4}, \
          max |action err| {:.2e}, latency p50/p99 {:?}/{:?} us; wrote {}",
@@ -210,7 +208,7 @@ fn faults_cmd(cmd: Command) -> Result<ExitCode, RunError> {
     else {
         return Ok(ExitCode::FAILURE);
     };
-    let blob = faults::read_blob(&blob)?;
+    let blob = linked::read_blob(&blob)?;
     let controller = run.controller("loopback")?;
     let (task, scene) = run.scene()?;
     let cfg = RunConfig {
@@ -219,7 +217,7 @@ fn faults_cmd(cmd: Command) -> Result<ExitCode, RunError> {
         blob: &blob,
         controller: &controller,
         link: run.link(),
-        faults: faults::Faults::default(),
+        faults: Faults::default(),
         fault_seed: fault_seed.unwrap_or(seed),
         threads: run.threads,
     };
@@ -232,15 +230,8 @@ fn faults_cmd(cmd: Command) -> Result<ExitCode, RunError> {
     .into_iter()
     .map(|(k, l)| (k, l.unwrap_or_else(|| k.default_levels())))
     .collect();
-    let rows = faults::sweep(&cfg, &faults::episode_seeds(seed, episodes), &levels)?;
-    std::fs::create_dir_all(&out).map_err(|source| SimError::Io {
-        path: out.clone(),
-        source,
-    })?;
-    write(&out.join("faults.csv"), &faults::to_csv(&rows))?;
-    let json = serde_json::to_string_pretty(&rows).map_err(|e| RunError::Invalid(e.to_string()))?;
-    write(&out.join("faults.json"), &(json + "\n"))?;
-    write(&out.join("faults.svg"), &faults::to_svg(&rows))?;
+    let rows = faults::sweep(&cfg, &harness_episode_seeds(seed, episodes), &levels)?;
+    faults::report::write(&out, &rows)?;
     eprintln!(
         "faults: {} rows; wrote faults.csv, faults.json, faults.svg to {}",
         rows.len(),

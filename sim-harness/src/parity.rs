@@ -10,9 +10,10 @@
 use policy_core::{Policy, Precision};
 use serde::Serialize;
 
-use crate::faults::{Faults, Run, RunConfig, RunError, Trace, run_linked};
+use crate::error::RunError;
 use crate::layout::{GRIP_POS, POLICY_ACTION_LEN};
 use crate::link::{ControllerSpec, LinkOptions, LinkStats};
+use crate::linked::{Faults, Run, RunConfig, Trace, in_chunks, link_threads, run_linked};
 
 /// Gripper distance, metres, at which two closed-loop trajectories count as diverged.
 pub const DIVERGENCE_M: f64 = 0.01;
@@ -174,57 +175,35 @@ struct OpenLoop {
 /// The candidate fed the reference's observations (no simulator).
 fn open_loop(cfg: &ParityConfig<'_>, reference: &Run) -> Result<OpenLoop, RunError> {
     let eps = &reference.episodes;
-    let threads = if cfg.controller.parallel() {
-        cfg.threads.clamp(1, eps.len().max(1))
-    } else {
-        1
-    };
-    let chunk = eps.len().div_ceil(threads).max(1);
-    type Part = Result<(Vec<Trace>, LinkStats), RunError>;
-    let parts: Vec<Part> = std::thread::scope(|s| {
-        let handles: Vec<_> = eps
-            .chunks(chunk)
-            .map(|part| {
-                s.spawn(move || -> Part {
-                    let mut link = cfg.controller.connect(cfg.candidate, &cfg.link)?;
-                    let mut out = Vec::with_capacity(part.len());
-                    for ep in part {
-                        link.begin_episode(0)?;
-                        let mut t = Trace::default();
-                        for input in &ep.trace.inputs {
-                            let reply = link.step(input);
-                            t.inputs.push(*input);
-                            match reply.action {
-                                Some(a) => t.actions.push(a),
-                                None => {
-                                    t.harness_safe += 1;
-                                    t.actions.push([f32::NAN; POLICY_ACTION_LEN]);
-                                }
-                            }
-                            t.behaviours.push(reply.behaviour);
-                        }
-                        out.push(t);
+    let parts = in_chunks(eps, link_threads(cfg.controller, cfg.threads), |part| {
+        let mut link = cfg.controller.connect(cfg.candidate, &cfg.link)?;
+        let mut out = Vec::with_capacity(part.len());
+        for ep in part {
+            link.begin_episode(0)?;
+            let mut t = Trace::default();
+            for input in &ep.trace.inputs {
+                let reply = link.step(input);
+                t.inputs.push(*input);
+                match reply.action {
+                    Some(a) => t.actions.push(a),
+                    None => {
+                        t.harness_safe += 1;
+                        t.actions.push([f32::NAN; POLICY_ACTION_LEN]);
                     }
-                    let stats = link.stats().clone();
-                    link.close();
-                    Ok((out, stats))
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(crate::SimError::WorkerPanicked.into()))
-            })
-            .collect()
-    });
+                }
+                t.behaviours.push(reply.behaviour);
+            }
+            out.push(t);
+        }
+        let stats = link.stats().clone();
+        link.close();
+        Ok((out, stats))
+    })?;
     let mut open = OpenLoop {
         episodes: Vec::with_capacity(eps.len()),
         link: LinkStats::default(),
     };
-    for p in parts {
-        let (traces, stats) = p?;
+    for (traces, stats) in parts {
         open.episodes.extend(traces);
         open.link.merge(&stats);
     }
@@ -236,18 +215,20 @@ fn grip(input: &[f32]) -> [f64; 3] {
     std::array::from_fn(|k| f64::from(g.get(k).copied().unwrap_or(0.0)))
 }
 
-fn compare(
-    cfg: &ParityConfig<'_>,
-    seed: u64,
-    r: &Run,
-    c: &Run,
-    open: &[Trace],
-    link: LinkStats,
-    arbiter: bool,
-) -> ParityReport {
-    let n = r.episodes.len();
-    let (mut agree, mut steps) = (0usize, 0usize);
-    let mut errs: [Vec<f32>; POLICY_ACTION_LEN] = Default::default();
+/// The open-loop comparison: steps compared, steps with the same behaviour, and the
+/// absolute action errors per component.
+struct OpenLoopErrors {
+    steps: usize,
+    agree: usize,
+    errs: [Vec<f32>; POLICY_ACTION_LEN],
+}
+
+fn open_loop_errors(r: &Run, open: &[Trace]) -> OpenLoopErrors {
+    let mut o = OpenLoopErrors {
+        steps: 0,
+        agree: 0,
+        errs: Default::default(),
+    };
     for (re, ot) in r.episodes.iter().zip(open) {
         let pairs = re
             .trace
@@ -259,15 +240,18 @@ fn compare(
             if ca.iter().any(|x| x.is_nan()) {
                 continue; // a link fault, counted in `link`
             }
-            steps += 1;
-            agree += usize::from(rb == cb);
-            for (e, (x, y)) in errs.iter_mut().zip(ra.iter().zip(ca)) {
+            o.steps += 1;
+            o.agree += usize::from(rb == cb);
+            for (e, (x, y)) in o.errs.iter_mut().zip(ra.iter().zip(ca)) {
                 e.push((x - y).abs());
             }
         }
     }
-    let mut all: Vec<f32> = errs.iter().flatten().copied().collect();
-    let per: [ErrStats; POLICY_ACTION_LEN] = std::array::from_fn(|k| ErrStats::of(&mut errs[k]));
+    o
+}
+
+/// Where the closed-loop gripper trajectories of reference and candidate part.
+fn divergence(r: &Run, c: &Run) -> Divergence {
     let mut firsts = Vec::new();
     let mut identical = 0;
     for (re, ce) in r.episodes.iter().zip(&c.episodes) {
@@ -296,7 +280,7 @@ fn compare(
         firsts.extend(first);
     }
     firsts.sort_unstable();
-    let divergence = Divergence {
+    Divergence {
         threshold_m: DIVERGENCE_M,
         episodes_diverged: firsts.len(),
         first_step_min: firsts.first().copied(),
@@ -304,16 +288,11 @@ fn compare(
         first_step_mean: (!firsts.is_empty())
             .then(|| firsts.iter().sum::<usize>() as f64 / firsts.len() as f64),
         identical_episodes: identical,
-    };
-    let reference_success = r.success_rate();
-    let candidate_success = c.success_rate();
-    let success_delta_pp = 100.0 * (candidate_success - reference_success);
-    let behaviour_agreement = if steps == 0 {
-        0.0
-    } else {
-        agree as f64 / steps as f64
-    };
-    let t = cfg.thresholds;
+    }
+}
+
+/// The thresholds `t` missed, in words.
+fn failures(t: &Thresholds, success_delta_pp: f64, behaviour_agreement: f64) -> Vec<String> {
     let mut failures = Vec::new();
     if success_delta_pp.abs() > t.max_delta_pp {
         failures.push(format!(
@@ -328,32 +307,51 @@ fn compare(
             t.min_agreement
         ));
     }
+    failures
+}
+
+fn compare(
+    cfg: &ParityConfig<'_>,
+    seed: u64,
+    r: &Run,
+    c: &Run,
+    open: &[Trace],
+    link: LinkStats,
+    arbiter: bool,
+) -> ParityReport {
+    let mut o = open_loop_errors(r, open);
+    let mut all: Vec<f32> = o.errs.iter().flatten().copied().collect();
+    let per: [ErrStats; POLICY_ACTION_LEN] = std::array::from_fn(|k| ErrStats::of(&mut o.errs[k]));
+    let reference_success = r.success_rate();
+    let candidate_success = c.success_rate();
+    let success_delta_pp = 100.0 * (candidate_success - reference_success);
+    let behaviour_agreement = if o.steps == 0 {
+        0.0
+    } else {
+        o.agree as f64 / o.steps as f64
+    };
+    let failures = failures(&cfg.thresholds, success_delta_pp, behaviour_agreement);
     let latency = cfg.controller.is_framed().then(|| Latency {
         p50_us: link.latency_us(0.5),
         p99_us: link.latency_us(0.99),
     });
     ParityReport {
-        episodes: n,
+        episodes: r.episodes.len(),
         seed,
-        controller: match cfg.controller {
-            ControllerSpec::Inproc => "inproc".into(),
-            ControllerSpec::Loopback => "loopback".into(),
-            ControllerSpec::Exec(c) => format!("exec:{c}"),
-            ControllerSpec::Serial(p) => format!("serial:{}", p.display()),
-        },
+        controller: cfg.controller.to_string(),
         reference_success,
         candidate_success,
         success_delta_pp,
         arbiter,
         behaviour_agreement,
-        open_loop_steps: steps,
+        open_loop_steps: o.steps,
         action_abs_err: ErrStats::of(&mut all),
         action_abs_err_per_component: per,
-        divergence,
+        divergence: divergence(r, c),
         sim_faults: r.sim_faults() + c.sim_faults(),
         latency,
         link,
-        thresholds: t,
+        thresholds: cfg.thresholds,
         passed: failures.is_empty(),
         failures,
     }

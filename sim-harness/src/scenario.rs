@@ -164,17 +164,5 @@ pub fn write_jsonl(path: &Path, lines: &[ReplayLine]) -> Result<(), SimError> {
         })?;
         text.push(b'\n');
     }
-    write_atomically(path, &text)
-}
-
-/// Writes `bytes` to `path` atomically ([`atomic_file::write`], the workspace's one
-/// atomic write).
-///
-/// # Errors
-/// [`SimError::Io`] naming `path`.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
-    atomic_file::write(path, bytes).map_err(|e| SimError::Io {
-        path: e.path,
-        source: e.source,
-    })
+    Ok(atomic_file::write(path, &text)?)
 }

@@ -2,11 +2,19 @@
 //! well formed, and the whole sweep reproducible from its seeds.
 
 use policy_core::{ModelKind, Precision};
-use sim_harness::faults::{self, FaultKind, Faults, RunConfig};
+use sim_harness::faults::{self, FaultKind};
 use sim_harness::link::{ControllerSpec, LinkOptions};
+use sim_harness::linked::{Faults, RunConfig};
+use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Task};
 
 mod common;
+
+/// The columns of `faults.csv`, in order (scripts and the README read them by name).
+const CSV_HEADER: &str = "fault,level,episodes,success_rate,sim_faults,steps,ok,firmware_safe,\
+harness_safe,dropped_tx,dropped_rx,corrupted_tx,corrupted_rx,undetected_tx,undetected_rx,\
+detection_rate,rx_rejected,firmware_rejected,firmware_gaps,stale_rx,nacks,timeouts,\
+latency_p50_us,latency_p99_us";
 
 #[test]
 fn tiny_sweep_counts_every_fault_and_is_reproducible() {
@@ -25,7 +33,7 @@ fn tiny_sweep_counts_every_fault_and_is_reproducible() {
         fault_seed: 7,
         threads: 2,
     };
-    let seeds = faults::episode_seeds(7, 3);
+    let seeds = harness_episode_seeds(7, 3);
     let levels: Vec<(FaultKind, Vec<f64>)> = FaultKind::ALL
         .iter()
         .map(|&k| {
@@ -82,13 +90,31 @@ fn tiny_sweep_counts_every_fault_and_is_reproducible() {
         rows.iter().map(strip).collect::<Vec<_>>(),
         again.iter().map(strip).collect::<Vec<_>>()
     );
-    let csv = faults::to_csv(&rows);
+    let csv = faults::report::to_csv(&rows).unwrap();
     assert_eq!(csv.lines().count(), 9);
-    let cols = faults::CSV_HEADER.split(',').count();
+    let header = csv.lines().next().unwrap();
+    assert_eq!(
+        header, CSV_HEADER,
+        "the columns of faults.csv are its interface"
+    );
+    let cols = CSV_HEADER.split(',').count();
     assert!(csv.lines().all(|l| l.split(',').count() == cols));
-    let svg = faults::to_svg(&rows);
+    // Floats as Rust prints them: the fault-free row reads `noise_sigma,0,3,...`.
+    assert!(
+        csv.lines().nth(1).unwrap().starts_with("noise_sigma,0,3,"),
+        "{csv}"
+    );
+    let empty = faults::report::to_csv(&[]).unwrap();
+    assert_eq!(empty, format!("{CSV_HEADER}\n"));
+    let svg = faults::plot::to_svg(&rows).unwrap();
     assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-    assert_eq!(svg.matches("<polyline").count(), 4);
+    // One panel per kind, one curve per panel, one point per row.
+    assert_eq!(svg.matches("success vs ").count(), 4);
+    assert_eq!(
+        svg.matches("stroke=\"#1F77B4\" stroke-width=\"2\"").count(),
+        4
+    );
+    assert_eq!(svg.matches("<circle").count(), rows.len());
 }
 
 #[test]

@@ -1,18 +1,19 @@
 //! Framed links in process: loopback equals inproc, a silent firmware costs exactly the
-//! deadline and yields the safe action, and controller specs parse.
+//! deadline and yields the safe action, injected corruption never reaches the policy, and
+//! controller specs parse.
 
 use std::time::{Duration, Instant};
 
-use firmware::Firmware;
 use firmware::frame::{self, Payload};
 use policy_core::{ModelKind, Policy, Precision};
-use sim_harness::faults::{self, Faults, LinkedController, RunConfig};
 use sim_harness::link::{
     ControllerSpec, FramedLink, LinkOptions, LoopbackTransport, Outcome, PolicyLink, Recv,
     Transport,
 };
+use sim_harness::linked::{self, Faults, LinkedController, RunConfig};
 use sim_harness::rollout::Controller;
-use sim_harness::{Object, Task};
+use sim_harness::seeds::harness_episode_seeds;
+use sim_harness::{Object, RunError, Task};
 
 mod common;
 
@@ -65,7 +66,7 @@ impl Transport for Silent<'_> {
 fn loopback_equals_inproc_bit_for_bit() {
     let blob = blob();
     let scene = common::scene(Object::Cube);
-    let seeds = faults::episode_seeds(4, 4);
+    let seeds = harness_episode_seeds(4, 4);
     let run = |controller: &ControllerSpec| {
         let cfg = RunConfig {
             scene,
@@ -77,7 +78,7 @@ fn loopback_equals_inproc_bit_for_bit() {
             fault_seed: 0,
             threads: 2,
         };
-        faults::run_linked(&cfg, &seeds).unwrap()
+        linked::run_linked(&cfg, &seeds).unwrap()
     };
     let a = run(&ControllerSpec::Inproc);
     let b = run(&ControllerSpec::Loopback);
@@ -269,6 +270,39 @@ fn drops_and_corruption_need_a_framed_controller() {
         fault_seed: 0,
         threads: 1,
     };
-    assert!(faults::run_linked(&cfg, &[1]).is_err());
-    let _ = Firmware::new(Policy::from_blob(&blob).unwrap()); // the core is usable directly too
+    let err = linked::run_linked(&cfg, &[1]).err();
+    assert!(matches!(err, Some(RunError::Invalid(_))), "{err:?}");
+}
+
+#[test]
+fn injected_corruption_never_reaches_the_policy_and_is_always_detected() {
+    let blob = blob();
+    let policy = Policy::from_blob(&blob).unwrap();
+    let opts = LinkOptions {
+        corrupt_prob: 0.3,
+        ..LinkOptions::default()
+    };
+    let mut link = FramedLink::connect(LoopbackTransport::new(policy), &opts, None).unwrap();
+    link.begin_episode(5).unwrap();
+    let (mut corrupted_tx, n) = (0, 400);
+    for i in 0..n {
+        let reply = link.step(&[0.01 * (i % 50) as f32; 28]);
+        corrupted_tx += u64::from(reply.outcome == Outcome::CorruptedTx);
+        assert_eq!(
+            reply.action.is_some(),
+            reply.outcome == Outcome::Ok,
+            "{reply:?}"
+        );
+    }
+    let s = link.stats().clone();
+    let fw = link.transport().counters();
+    assert_eq!(s.corrupted_tx, corrupted_tx);
+    assert!(s.corrupted_tx > 60 && s.corrupted_rx > 30, "{s:?}");
+    // The firmware ran the policy on exactly the observations that arrived intact...
+    assert_eq!(u64::from(fw.steps), s.steps - s.corrupted_tx);
+    // ...and refused every corrupted one (a flip to 0x00 splits one frame into two).
+    assert!(u64::from(fw.rejected()) >= s.corrupted_tx, "{fw:?}");
+    assert_eq!((s.undetected_tx, s.undetected_rx), (0, 0));
+    assert!(s.rx_rejected >= s.corrupted_rx);
+    assert_eq!(s.ok + s.harness_safe, s.steps);
 }

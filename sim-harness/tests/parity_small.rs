@@ -2,7 +2,6 @@
 //! in-process firmware equals int8 in process, and bad inputs are refused.
 
 use policy_core::{ModelKind, Precision};
-use sim_harness::faults;
 use sim_harness::link::{ControllerSpec, LinkOptions};
 use sim_harness::parity::{self, ParityConfig, ParityReport, Thresholds};
 use sim_harness::{Object, Task};
@@ -18,7 +17,7 @@ fn report(
     reference: &[u8],
     controller: &ControllerSpec,
     n: usize,
-) -> Result<ParityReport, faults::RunError> {
+) -> Result<ParityReport, sim_harness::RunError> {
     let cfg = ParityConfig {
         scene: common::scene(Object::Cube),
         task: Task::Rotated,
@@ -29,7 +28,7 @@ fn report(
         threads: 2,
         thresholds: Thresholds::default(),
     };
-    parity::run(&cfg, 9, &faults::episode_seeds(9, n))
+    parity::run(&cfg, 9, &sim_harness::seeds::harness_episode_seeds(9, n))
 }
 
 #[test]
@@ -100,7 +99,7 @@ fn thresholds_decide_pass_and_fail() {
         threads: 2,
         thresholds: t,
     };
-    let seeds = faults::episode_seeds(9, 3);
+    let seeds = sim_harness::seeds::harness_episode_seeds(9, 3);
     let strict = parity::run(
         &cfg(Thresholds {
             max_delta_pp: 1.0,

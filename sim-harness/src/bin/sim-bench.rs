@@ -188,7 +188,7 @@ fn run(args: &Args) -> Result<(), SimError> {
             source: std::io::Error::other(e),
         })?;
         json.push(b'\n');
-        sim_harness::scenario::write_atomically(path, &json)?;
+        atomic_file::write(path, &json)?;
         eprintln!("sim-bench: wrote {}", path.display());
     }
     if !report.overhead.identical_trajectories {
