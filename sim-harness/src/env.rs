@@ -47,6 +47,9 @@ pub enum Task {
 }
 
 impl Task {
+    pub const ALL: [Task; 2] = [Task::GymV4, Task::Rotated];
+
+    /// The task's name on the command line and in files.
     pub fn name(self) -> &'static str {
         match self {
             Task::GymV4 => "gym-v4",
@@ -79,11 +82,8 @@ impl Task {
 impl std::str::FromStr for Task {
     type Err = SimError;
     fn from_str(s: &str) -> Result<Self, SimError> {
-        match s {
-            "gym-v4" => Ok(Task::GymV4),
-            "rotated" => Ok(Task::Rotated),
-            other => Err(SimError::UnknownTask(other.to_string())),
-        }
+        let known = Task::ALL.into_iter().find(|t| t.name() == s);
+        known.ok_or_else(|| SimError::UnknownTask(s.to_string()))
     }
 }
 
@@ -532,12 +532,6 @@ pub fn mat2euler(m: &[f64; 9]) -> [f64; 3] {
     }
 }
 
-/// Wraps an angle to (-π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w <= -PI { w + 2.0 * PI } else { w }
-}
-
 /// Reduces an angle by a rotational symmetry of `period` into (−period/2, period/2]: the
 /// smallest turn that aligns the gripper with an equivalent face of the block.
 pub fn fold_yaw(a: f64, period: f64) -> f64 {
@@ -576,20 +570,15 @@ mod tests {
     }
 
     #[test]
-    fn wrap_angle_maps_into_half_open_interval() {
-        for (a, w) in [
-            (0.0, 0.0),
-            (PI, PI),
-            (-PI, PI),
-            (3.0 * PI, PI),
-            (2.5 * PI, 0.5 * PI),
-        ] {
-            assert!(
-                (wrap_angle(a) - w).abs() < 1e-12,
-                "{a} -> {}",
-                wrap_angle(a)
-            );
+    fn task_and_object_names_parse_back() {
+        for t in Task::ALL {
+            assert_eq!(t.name().parse::<Task>().unwrap(), t);
         }
+        for o in crate::scene::Object::ALL {
+            assert_eq!(o.name().parse::<crate::scene::Object>().unwrap(), o);
+        }
+        assert!("gym-v5".parse::<Task>().is_err());
+        assert!("sphere".parse::<crate::scene::Object>().is_err());
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand};
 use sim_harness::faults::{self, FaultKind};
 use sim_harness::link::{ControllerSpec, LinkOptions};
-use sim_harness::linked::{self, Faults, RunConfig};
+use sim_harness::linked::{Faults, RunConfig, read_blob};
 use sim_harness::parity::{self, ParityConfig, Thresholds};
 use sim_harness::scenario::{self, Scenario};
 use sim_harness::seeds::harness_episode_seeds;
@@ -42,58 +42,64 @@ enum Command {
     },
     /// Closed-loop parity of a candidate blob against an f32 reference blob on the same
     /// seeds; writes parity.json and exits with status 2 when a threshold is missed.
-    Parity {
-        /// Candidate blob (usually policy-int8.blob).
-        #[arg(long)]
-        blob: PathBuf,
-        /// Reference blob; must be f32 (policy-f32.blob).
-        #[arg(long)]
-        reference: PathBuf,
-        #[arg(long, default_value_t = 1000)]
-        episodes: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long)]
-        out: PathBuf,
-        /// Largest allowed |candidate − reference| success, percentage points.
-        #[arg(long, default_value_t = 1.0)]
-        max_delta_pp: f64,
-        /// Smallest allowed share of open-loop steps with the same behaviour.
-        #[arg(long, default_value_t = 0.995)]
-        min_agreement: f64,
-        #[command(flatten)]
-        run: RunArgs,
-    },
+    Parity(ParityArgs),
     /// Sweep fault levels (noise, dropped frames, corrupted bytes, added latency); writes
     /// faults.csv, faults.json and faults.svg under --out.
-    Faults {
-        #[arg(long)]
-        blob: PathBuf,
-        #[arg(long, default_value_t = 20)]
-        episodes: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output directory (created if missing).
-        #[arg(long)]
-        out: PathBuf,
-        /// Observation noise σ levels.
-        #[arg(long, value_delimiter = ',')]
-        noise: Option<Vec<f64>>,
-        /// Dropped-frame probabilities.
-        #[arg(long, value_delimiter = ',')]
-        drop: Option<Vec<f64>>,
-        /// Corrupted-frame probabilities.
-        #[arg(long, value_delimiter = ',')]
-        corrupt: Option<Vec<f64>>,
-        /// Added latency levels, control steps.
-        #[arg(long, value_delimiter = ',')]
-        latency: Option<Vec<f64>>,
-        /// Seed of the fault draws (default: --seed).
-        #[arg(long)]
-        fault_seed: Option<u64>,
-        #[command(flatten)]
-        run: RunArgs,
-    },
+    Faults(FaultsArgs),
+}
+
+#[derive(Args)]
+struct ParityArgs {
+    /// Candidate blob (usually policy-int8.blob).
+    #[arg(long)]
+    blob: PathBuf,
+    /// Reference blob; must be f32 (policy-f32.blob).
+    #[arg(long)]
+    reference: PathBuf,
+    #[arg(long, default_value_t = 1000)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    out: PathBuf,
+    /// Largest allowed |candidate − reference| success, percentage points.
+    #[arg(long, default_value_t = 1.0)]
+    max_delta_pp: f64,
+    /// Smallest allowed share of open-loop steps with the same behaviour.
+    #[arg(long, default_value_t = 0.995)]
+    min_agreement: f64,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Args)]
+struct FaultsArgs {
+    #[arg(long)]
+    blob: PathBuf,
+    #[arg(long, default_value_t = 20)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Observation noise σ levels.
+    #[arg(long, value_delimiter = ',')]
+    noise: Option<Vec<f64>>,
+    /// Dropped-frame probabilities.
+    #[arg(long, value_delimiter = ',')]
+    drop: Option<Vec<f64>>,
+    /// Corrupted-frame probabilities.
+    #[arg(long, value_delimiter = ',')]
+    corrupt: Option<Vec<f64>>,
+    /// Added latency levels, control steps.
+    #[arg(long, value_delimiter = ',')]
+    latency: Option<Vec<f64>>,
+    /// Seed of the fault draws (default: --seed).
+    #[arg(long)]
+    fault_seed: Option<u64>,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
 /// Options shared by closed-loop commands.
@@ -116,8 +122,12 @@ struct RunArgs {
 }
 
 impl RunArgs {
-    fn controller(&self, default: &str) -> Result<ControllerSpec, RunError> {
-        Ok(self.controller.as_deref().unwrap_or(default).parse()?)
+    /// The controller (`default` unless given), the task and the loaded scene.
+    fn open(&self, default: &str) -> Result<(ControllerSpec, Task, Scene), RunError> {
+        let controller = self.controller.as_deref().unwrap_or(default).parse()?;
+        let task: Task = self.task.parse()?;
+        let object: Object = self.object.parse()?;
+        Ok((controller, task, Scene::load(object)?))
     }
 
     fn link(&self) -> LinkOptions {
@@ -126,49 +136,29 @@ impl RunArgs {
             ..LinkOptions::default()
         }
     }
-
-    fn scene(&self) -> Result<(Task, Scene), RunError> {
-        let task: Task = self.task.parse()?;
-        let object: Object = self.object.parse()?;
-        Ok((task, Scene::load(object)?))
-    }
 }
 
-fn parity_cmd(cmd: Command) -> Result<ExitCode, RunError> {
-    let Command::Parity {
-        blob,
-        reference,
-        episodes,
-        seed,
-        out,
-        max_delta_pp,
-        min_agreement,
-        run,
-    } = cmd
-    else {
-        return Ok(ExitCode::FAILURE);
-    };
-    let candidate = linked::read_blob(&blob)?;
-    let reference = linked::read_blob(&reference)?;
-    let controller = run.controller("inproc")?;
-    let (task, scene) = run.scene()?;
+fn parity_cmd(args: ParityArgs) -> Result<ExitCode, RunError> {
+    let (run, seed, out) = (&args.run, args.seed, &args.out);
+    let (candidate, reference) = (read_blob(&args.blob)?, read_blob(&args.reference)?);
+    let (controller, task, scene) = run.open("inproc")?;
     let cfg = ParityConfig {
-        scene: &scene,
-        task,
         candidate: &candidate,
         reference: &reference,
+        scene: &scene,
+        task,
         controller: &controller,
         link: run.link(),
         threads: run.threads,
         thresholds: Thresholds {
-            max_delta_pp,
-            min_agreement,
+            max_delta_pp: args.max_delta_pp,
+            min_agreement: args.min_agreement,
         },
     };
-    let report = parity::run(&cfg, seed, &harness_episode_seeds(seed, episodes))?;
+    let report = parity::run(&cfg, seed, &harness_episode_seeds(seed, args.episodes))?;
     let json =
         serde_json::to_string_pretty(&report).map_err(|e| RunError::Invalid(e.to_string()))?;
-    atomic_file::write(&out, (json + "\n").as_bytes())?;
+    atomic_file::write(out, (json + "\n").as_bytes())?;
     eprintln!(
         "parity: {} episodes, reference {:.1} %, candidate {:.1} % ({:+.2} pp), agreement {:.4}, \
          max |action err| {:.2e}, latency p50/p99 {:?}/{:?} us; wrote {}",
@@ -192,25 +182,10 @@ fn parity_cmd(cmd: Command) -> Result<ExitCode, RunError> {
     })
 }
 
-fn faults_cmd(cmd: Command) -> Result<ExitCode, RunError> {
-    let Command::Faults {
-        blob,
-        episodes,
-        seed,
-        out,
-        noise,
-        drop,
-        corrupt,
-        latency,
-        fault_seed,
-        run,
-    } = cmd
-    else {
-        return Ok(ExitCode::FAILURE);
-    };
-    let blob = linked::read_blob(&blob)?;
-    let controller = run.controller("loopback")?;
-    let (task, scene) = run.scene()?;
+fn faults_cmd(args: FaultsArgs) -> Result<ExitCode, RunError> {
+    let run = &args.run;
+    let blob = read_blob(&args.blob)?;
+    let (controller, task, scene) = run.open("loopback")?;
     let cfg = RunConfig {
         scene: &scene,
         task,
@@ -218,32 +193,36 @@ fn faults_cmd(cmd: Command) -> Result<ExitCode, RunError> {
         controller: &controller,
         link: run.link(),
         faults: Faults::default(),
-        fault_seed: fault_seed.unwrap_or(seed),
+        fault_seed: args.fault_seed.unwrap_or(args.seed),
         threads: run.threads,
     };
     let levels: Vec<(FaultKind, Vec<f64>)> = [
-        (FaultKind::Noise, noise),
-        (FaultKind::Drop, drop),
-        (FaultKind::Corrupt, corrupt),
-        (FaultKind::Latency, latency),
+        (FaultKind::Noise, args.noise),
+        (FaultKind::Drop, args.drop),
+        (FaultKind::Corrupt, args.corrupt),
+        (FaultKind::Latency, args.latency),
     ]
     .into_iter()
     .map(|(k, l)| (k, l.unwrap_or_else(|| k.default_levels())))
     .collect();
-    let rows = faults::sweep(&cfg, &harness_episode_seeds(seed, episodes), &levels)?;
-    faults::report::write(&out, &rows)?;
+    let rows = faults::sweep(
+        &cfg,
+        &harness_episode_seeds(args.seed, args.episodes),
+        &levels,
+    )?;
+    faults::report::write(&args.out, &rows)?;
     eprintln!(
         "faults: {} rows; wrote faults.csv, faults.json, faults.svg to {}",
         rows.len(),
-        out.display()
+        args.out.display()
     );
     Ok(ExitCode::SUCCESS)
 }
 
 fn run(cli: Cli) -> Result<ExitCode, RunError> {
     match cli.command {
-        cmd @ Command::Parity { .. } => parity_cmd(cmd),
-        cmd @ Command::Faults { .. } => faults_cmd(cmd),
+        Command::Parity(args) => parity_cmd(args),
+        Command::Faults(args) => faults_cmd(args),
         Command::Replay {
             task,
             object,

@@ -23,6 +23,8 @@ pub enum Object {
 }
 
 impl Object {
+    pub const ALL: [Object; 2] = [Object::Cube, Object::Bar];
+
     /// Half-extents of the object's box geom, metres.
     pub fn half_size(self) -> [f64; 3] {
         match self {
@@ -50,11 +52,8 @@ impl Object {
 impl std::str::FromStr for Object {
     type Err = SimError;
     fn from_str(s: &str) -> Result<Self, SimError> {
-        match s {
-            "cube" => Ok(Object::Cube),
-            "bar" => Ok(Object::Bar),
-            other => Err(SimError::UnknownObject(other.to_string())),
-        }
+        let known = Object::ALL.into_iter().find(|o| o.name() == s);
+        known.ok_or_else(|| SimError::UnknownObject(s.to_string()))
     }
 }
 
