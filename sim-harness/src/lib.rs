@@ -7,6 +7,7 @@
 pub mod env;
 pub mod error;
 pub mod faults;
+pub mod geometry;
 pub mod layout;
 pub mod link;
 pub mod linked;

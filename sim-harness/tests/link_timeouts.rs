@@ -288,11 +288,8 @@ fn injected_corruption_never_reaches_the_policy_and_is_always_detected() {
     for i in 0..n {
         let reply = link.step(&[0.01 * (i % 50) as f32; 28]);
         corrupted_tx += u64::from(reply.outcome == Outcome::CorruptedTx);
-        assert_eq!(
-            reply.action.is_some(),
-            reply.outcome == Outcome::Ok,
-            "{reply:?}"
-        );
+        let answered = matches!(reply.outcome, Outcome::Ok | Outcome::FirmwareSafe(_));
+        assert_eq!(reply.action.is_some(), answered, "{reply:?}");
     }
     let s = link.stats().clone();
     let fw = link.transport().counters();
@@ -304,5 +301,7 @@ fn injected_corruption_never_reaches_the_policy_and_is_always_detected() {
     assert!(u64::from(fw.rejected()) >= s.corrupted_tx, "{fw:?}");
     assert_eq!((s.undetected_tx, s.undetected_rx), (0, 0));
     assert!(s.rx_rejected >= s.corrupted_rx);
-    assert_eq!(s.ok + s.harness_safe, s.steps);
+    assert_eq!(s.ok + s.firmware_safe + s.harness_safe, s.steps);
+    // The observation after a refused one is a gap: answered with the firmware's safe action.
+    assert!(fw.gaps > 0 && s.firmware_safe > 0, "{fw:?}");
 }

@@ -2,7 +2,8 @@
 
 mod common;
 
-use sim_harness::env::{DISTANCE_THRESHOLD, fold_yaw};
+use sim_harness::env::DISTANCE_THRESHOLD;
+use sim_harness::geometry::fold_yaw;
 use sim_harness::layout::{self, OBS_LEN, POLICY_INPUT_LEN};
 use sim_harness::{InitialConditions, Object, Task};
 

@@ -11,7 +11,8 @@
 
 mod common;
 
-use sim_harness::env::{MAX_YAW_STEP, YAW_LIMIT, fold_yaw};
+use sim_harness::env::{MAX_YAW_STEP, YAW_LIMIT};
+use sim_harness::geometry::fold_yaw;
 use sim_harness::{FetchEnv, InitialConditions, Object, Task};
 
 const SETTLE_STEPS: usize = 15;
