@@ -9,6 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::SimError;
+use crate::geometry::{distance, fold_yaw, mat_vec, mat2euler, quat_mul, yaw_quat};
 use crate::layout::{self, GOAL_LEN, OBS_LEN};
 use crate::scene::{GRIPPER_QUAT, N_SUBSTEPS, Object, Scene};
 
@@ -47,6 +48,9 @@ pub enum Task {
 }
 
 impl Task {
+    pub const ALL: [Task; 2] = [Task::GymV4, Task::Rotated];
+
+    /// The task's name on the command line and in files.
     pub fn name(self) -> &'static str {
         match self {
             Task::GymV4 => "gym-v4",
@@ -79,11 +83,8 @@ impl Task {
 impl std::str::FromStr for Task {
     type Err = SimError;
     fn from_str(s: &str) -> Result<Self, SimError> {
-        match s {
-            "gym-v4" => Ok(Task::GymV4),
-            "rotated" => Ok(Task::Rotated),
-            other => Err(SimError::UnknownTask(other.to_string())),
-        }
+        let known = Task::ALL.into_iter().find(|t| t.name() == s);
+        known.ok_or_else(|| SimError::UnknownTask(s.to_string()))
     }
 }
 
@@ -496,108 +497,19 @@ fn validate_conditions(c: &InitialConditions, task: Task) -> Result<(), SimError
     Ok(())
 }
 
-fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// (3 × nv, row-major) Jacobian times qvel.
-fn mat_vec(jac: &[f64], qvel: &[f64]) -> [f64; 3] {
-    let nv = qvel.len();
-    std::array::from_fn(|r| {
-        jac[r * nv..(r + 1) * nv]
-            .iter()
-            .zip(qvel)
-            .map(|(j, v)| j * v)
-            .sum()
-    })
-}
-
-/// gymnasium-robotics' `rotations.mat2euler` for one row-major 3 × 3 matrix.
-pub fn mat2euler(m: &[f64; 9]) -> [f64; 3] {
-    let eps4 = f64::EPSILON * 4.0;
-    let at = |r: usize, c: usize| m[r * 3 + c];
-    let cy = (at(2, 2) * at(2, 2) + at(1, 2) * at(1, 2)).sqrt();
-    if cy > eps4 {
-        [
-            -at(1, 2).atan2(at(2, 2)),
-            -(-at(0, 2)).atan2(cy),
-            -at(0, 1).atan2(at(0, 0)),
-        ]
-    } else {
-        [0.0, -(-at(0, 2)).atan2(cy), -(-at(1, 0)).atan2(at(1, 1))]
-    }
-}
-
-/// Wraps an angle to (-π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w <= -PI { w + 2.0 * PI } else { w }
-}
-
-/// Reduces an angle by a rotational symmetry of `period` into (−period/2, period/2]: the
-/// smallest turn that aligns the gripper with an equivalent face of the block.
-pub fn fold_yaw(a: f64, period: f64) -> f64 {
-    let r = a.rem_euclid(period);
-    if r > period / 2.0 { r - period } else { r }
-}
-
-/// Rotation by `yaw` about the world z axis, as a (w, x, y, z) quaternion.
-fn yaw_quat(yaw: f64) -> [f64; 4] {
-    [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]
-}
-
-/// Hamilton product a ⊗ b of (w, x, y, z) quaternions.
-fn quat_mul(a: &[f64; 4], b: &[f64; 4]) -> [f64; 4] {
-    [
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-    ]
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn mat2euler_of_a_pure_yaw_is_the_yaw() {
-        let y: f64 = 0.7;
-        let m = [y.cos(), -y.sin(), 0.0, y.sin(), y.cos(), 0.0, 0.0, 0.0, 1.0];
-        let e = mat2euler(&m);
-        assert!(
-            (e[2] - y).abs() < 1e-12 && e[0].abs() < 1e-12 && e[1].abs() < 1e-12,
-            "{e:?}"
-        );
-    }
-
-    #[test]
-    fn wrap_angle_maps_into_half_open_interval() {
-        for (a, w) in [
-            (0.0, 0.0),
-            (PI, PI),
-            (-PI, PI),
-            (3.0 * PI, PI),
-            (2.5 * PI, 0.5 * PI),
-        ] {
-            assert!(
-                (wrap_angle(a) - w).abs() < 1e-12,
-                "{a} -> {}",
-                wrap_angle(a)
-            );
+    fn task_and_object_names_parse_back() {
+        for t in Task::ALL {
+            assert_eq!(t.name().parse::<Task>().unwrap(), t);
         }
-    }
-
-    #[test]
-    fn yaw_quat_composes_like_rotation_about_z() {
-        let q = quat_mul(&yaw_quat(0.3), &yaw_quat(0.4));
-        let r = yaw_quat(0.7);
-        for k in 0..4 {
-            assert!((q[k] - r[k]).abs() < 1e-12);
+        for o in crate::scene::Object::ALL {
+            assert_eq!(o.name().parse::<crate::scene::Object>().unwrap(), o);
         }
+        assert!("gym-v5".parse::<Task>().is_err());
+        assert!("sphere".parse::<crate::scene::Object>().is_err());
     }
 }
