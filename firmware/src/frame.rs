@@ -1,6 +1,7 @@
 //! The link's wire format, version 1 (byte-level spec: `sim-harness/PROTOCOL.md`).
 //!
-//! A frame on the wire is `COBS(envelope) 0x00`, written by postcard's COBS flavour. The
+//! A frame on the wire is `COBS(envelope) 0x00` (COBS as postcard's flavour writes it,
+//! implemented panic-free in `cobs`). The
 //! envelope is the postcard encoding of [`Envelope`]: protocol version (`u8`), sequence
 //! number (varint `u32`), payload (varint length, then the postcard encoding of a
 //! [`Payload`]) and a CRC-32/ISO-HDLC, four bytes little-endian, over every envelope byte
@@ -14,6 +15,8 @@
 use core::fmt;
 
 use serde::{Deserialize, Serialize};
+
+use crate::cobs;
 
 /// Protocol version carried in every envelope.
 pub const VERSION: u8 = 1;
@@ -279,10 +282,16 @@ pub fn encode_raw<'o>(
         payload,
         crc: crc.to_le_bytes(),
     };
-    let n = postcard::to_slice_cobs(&env, out)
-        .map_err(|_| FrameError::BufferFull)?
-        .len();
+    let n = encode_envelope(&env, out).ok_or(FrameError::BufferFull)?;
     out.get(..n).ok_or(FrameError::BufferFull)
+}
+
+/// COBS-encodes the postcard encoding of `env` into `out`, terminator included; returns the
+/// length, `None` if it does not fit.
+fn encode_envelope(env: &Envelope<'_>, out: &mut [u8]) -> Option<usize> {
+    let mut scratch = [0u8; MAX_FRAME];
+    let body = postcard::to_slice(env, &mut scratch).ok()?;
+    cobs::encode(body, out).ok()
 }
 
 /// CRC of the envelope bytes before the CRC field; `None` if they exceed the scratch space.
@@ -307,17 +316,17 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
         return Err(FrameError::Oversized);
     }
     let mut buf = [0u8; MAX_FRAME];
-    let dst = buf.get_mut(..bytes.len()).ok_or(FrameError::Oversized)?;
-    dst.copy_from_slice(bytes);
-    let env: Envelope<'_> = postcard::from_bytes_cobs(dst).map_err(|_| FrameError::Cobs)?;
+    let n = cobs::decode(bytes, &mut buf).map_err(|_| FrameError::Cobs)?;
+    let decoded = buf.get(..n).ok_or(FrameError::Cobs)?;
+    let env: Envelope<'_> = postcard::from_bytes(decoded).map_err(|_| FrameError::Cobs)?;
     let stored = u32::from_le_bytes(env.crc);
     let computed = body_crc(env.version, env.seq, env.payload).ok_or(FrameError::Oversized)?;
     if stored != computed {
         return Err(FrameError::Crc { stored, computed });
     }
     let mut again = [0u8; MAX_FRAME];
-    let canonical = postcard::to_slice_cobs(&env, &mut again).map_err(|_| FrameError::Oversized)?;
-    if canonical.strip_suffix(&[0]) != Some(bytes) {
+    let len = encode_envelope(&env, &mut again).ok_or(FrameError::Oversized)?;
+    if again.get(..len).and_then(|c| c.strip_suffix(&[0])) != Some(bytes) {
         return Err(FrameError::NonCanonical);
     }
     let seq = env.seq;

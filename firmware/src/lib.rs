@@ -29,6 +29,7 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+mod cobs;
 mod controller;
 pub mod frame;
 

@@ -10,6 +10,7 @@ pub mod faults;
 pub mod layout;
 pub mod link;
 pub mod parity;
+pub mod qemu;
 pub mod rollout;
 pub mod scenario;
 pub mod scene;

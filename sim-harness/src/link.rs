@@ -40,6 +40,8 @@ pub enum ControllerSpec {
     Exec(String),
     /// A serial device or pty opened read+write (raw mode set with `stty` when possible).
     Serial(PathBuf),
+    /// The board image on an emulated Cortex-M board, e.g. `qemu:mps2-an386` (see `qemu`).
+    Qemu(crate::qemu::QemuSpec),
 }
 
 impl std::str::FromStr for ControllerSpec {
@@ -54,6 +56,9 @@ impl std::str::FromStr for ControllerSpec {
             Some(("serial", path)) if !path.is_empty() => {
                 Ok(ControllerSpec::Serial(PathBuf::from(path)))
             }
+            Some(("qemu", spec)) => crate::qemu::QemuSpec::parse(spec)
+                .map(ControllerSpec::Qemu)
+                .ok_or_else(|| LinkError::BadSpec(s.to_string())),
             _ => Err(LinkError::BadSpec(s.to_string())),
         }
     }
@@ -95,6 +100,11 @@ impl ControllerSpec {
             )?),
             ControllerSpec::Serial(path) => Box::new(FramedLink::connect(
                 StreamTransport::open_serial(path)?,
+                opts,
+                Some(policy.crc()),
+            )?),
+            ControllerSpec::Qemu(spec) => Box::new(FramedLink::connect(
+                crate::qemu::QemuTransport::spawn(spec)?,
                 opts,
                 Some(policy.crc()),
             )?),
@@ -255,7 +265,7 @@ pub fn percentile_u32(data: &[u32], q: f64) -> Option<u32> {
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
     #[error(
-        "unknown controller `{0}` (expected inproc, loopback, exec:<command> or serial:<path>)"
+        "unknown controller `{0}` (expected inproc, loopback, exec:<command>, serial:<path> or qemu:<board>[:<image>])"
     )]
     BadSpec(String),
     #[error("invalid blob: {0}")]
@@ -550,7 +560,7 @@ impl Write for Patient {
 
 /// Reads `r` until end of stream or `stop`, sending frames as they complete. A
 /// non-blocking `r` is polled every 100 µs.
-fn spawn_reader(mut r: impl Read + Send + 'static, stop: Arc<AtomicBool>) -> Receiver<Recv> {
+pub(crate) fn spawn_reader(mut r: impl Read + Send + 'static, stop: Arc<AtomicBool>) -> Receiver<Recv> {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let mut splitter: Splitter = Splitter::new();

@@ -340,6 +340,7 @@ fn compare(
             ControllerSpec::Loopback => "loopback".into(),
             ControllerSpec::Exec(c) => format!("exec:{c}"),
             ControllerSpec::Serial(p) => format!("serial:{}", p.display()),
+            ControllerSpec::Qemu(q) => format!("qemu:{}:{}", q.board.name, q.image.display()),
         },
         reference_success,
         candidate_success,

@@ -1,0 +1,92 @@
+//! The measurement image: peak stack (by painting) and SysTick instruction counts for
+//! `from_blob`, one policy step and one frame handled by the firmware, printed over
+//! semihosting as `key value` lines. Run under QEMU with `-icount shift=0` (see
+//! `cargo xtask embedded bench`).
+#![no_std]
+#![no_main]
+
+use cortex_m_rt::entry;
+use firmware::Firmware;
+use firmware::frame::{self, MAX_FRAME, Payload};
+use policy_core::{OBS_DIM, Policy, PolicyState};
+use subsume_board::semihosting::{Line, exit};
+use subsume_board::{BLOB, Fatal, stack, systick};
+
+/// Steps timed together (the SysTick resolution is divided by this).
+const STEPS: u32 = 50;
+/// Calibration loop length, iterations of two instructions.
+const CALIBRATION: u32 = 1_000_000;
+
+/// A deterministic, slowly varying observation (the firmware example's triangle wave).
+fn observation(t: u32) -> [f32; OBS_DIM] {
+    let mut obs = [0.0f32; OBS_DIM];
+    for (i, o) in obs.iter_mut().enumerate() {
+        let k = (t + 7 * i as u32) % 100;
+        *o = if k < 50 { k as f32 } else { (100 - k) as f32 } / 50.0 - 0.5;
+    }
+    obs
+}
+
+fn report(key: &str, value: u64) {
+    Line::new().str(key).str(" ").num(value).emit();
+}
+
+#[entry]
+fn main() -> ! {
+    systick::start();
+    report("stack_capacity_bytes", stack::capacity() as u64);
+    report("calibration_instructions", 2 * u64::from(CALIBRATION));
+    report("calibration_ticks", u64::from(systick::calibrate(CALIBRATION)));
+
+    stack::paint();
+    let t0 = systick::now();
+    let policy = Policy::from_blob(BLOB);
+    let ticks = systick::since(t0, systick::now());
+    report("from_blob_stack_bytes", stack::peak() as u64);
+    report("from_blob_ticks", u64::from(ticks));
+    let Ok(policy) = policy else {
+        Fatal::BadBlob.stop()
+    };
+
+    let mut state = PolicyState::new();
+    let mut checksum = 0.0f32;
+    stack::paint();
+    let t0 = systick::now();
+    for t in 0..STEPS {
+        let obs = observation(t);
+        if let Ok(out) = policy.step(&mut state, core::hint::black_box(&obs)) {
+            checksum += out.action.iter().sum::<f32>();
+        }
+    }
+    let ticks = systick::since(t0, systick::now());
+    report("step_stack_bytes", stack::peak() as u64);
+    report("steps", u64::from(STEPS));
+    report("steps_ticks", u64::from(ticks));
+    // Observation generation is inside the timed loop; time it alone to subtract it.
+    let t0 = systick::now();
+    for t in 0..STEPS {
+        core::hint::black_box(observation(core::hint::black_box(t)));
+    }
+    report("observations_ticks", u64::from(systick::since(t0, systick::now())));
+    report("checksum_finite", u64::from(checksum.is_finite()));
+
+    let mut fw = Firmware::new(policy);
+    let mut buf = [0u8; MAX_FRAME];
+    let mut replies = 0u64;
+    let mut frame_ticks = 0u64;
+    stack::paint();
+    for seq in 1..=STEPS {
+        let obs = observation(seq);
+        let Ok(request) = frame::encode(seq, &Payload::Observation(obs), &mut buf) else {
+            exit(6)
+        };
+        let t0 = systick::now();
+        fw.feed(request, &mut |_reply| replies += 1);
+        frame_ticks += u64::from(systick::since(t0, systick::now()));
+    }
+    report("frame_stack_bytes", stack::peak() as u64);
+    report("frames", u64::from(STEPS));
+    report("frames_ticks", frame_ticks);
+    report("replies", replies);
+    exit(0)
+}

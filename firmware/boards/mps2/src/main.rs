@@ -1,0 +1,30 @@
+//! The link image: the firmware controller behind UART0. Every byte received is fed to
+//! [`firmware::Firmware`]; every reply frame goes back out on the same UART. The harness
+//! runs it under QEMU with `--controller qemu:mps2-an386` (or `qemu:mps2-an500`). One
+//! `0x00` is sent once the UART and the policy are ready.
+#![no_std]
+#![no_main]
+
+use cortex_m_rt::entry;
+use firmware::Firmware;
+use policy_core::Policy;
+use subsume_board::uart::{self, Uart};
+use subsume_board::{BLOB, Fatal};
+
+#[entry]
+fn main() -> ! {
+    // SAFETY: UART0 is the MPS2 images' CMSDK UART and this is its only user.
+    let mut uart = unsafe { Uart::new(uart::UART0, uart::BAUDDIV_115200) };
+    let Ok(policy) = Policy::from_blob(BLOB) else {
+        Fatal::BadBlob.stop()
+    };
+    let mut fw = Firmware::new(policy);
+    // Ready: a lone terminator is a no-op on the link (PROTOCOL.md), and tells the harness
+    // the receiver is on (QEMU drops bytes that arrive before the UART is enabled).
+    uart.write_all(&[0]);
+    loop {
+        if let Some(byte) = uart.try_read() {
+            fw.feed(&[byte], &mut |reply| uart.write_all(reply));
+        }
+    }
+}

@@ -1,0 +1,272 @@
+//! `--controller qemu:<board>[:<image>]`: the firmware's board image (`firmware/boards/mps2`)
+//! running on an emulated Cortex-M board, its UART as the link.
+//!
+//! QEMU's UART is wired to a `stdio` character device on pipes: no monitor, no multiplexer
+//! (so no escape byte: frames contain `0x01`, QEMU's `Ctrl-A`), `signal=off` so no byte is
+//! read as an interrupt. QEMU's own messages and the image's semihosting output arrive on
+//! its stderr, which becomes the link's log. The emulator is stopped with `SIGTERM` when
+//! the link closes, and is asked by the kernel to stop when the harness dies
+//! (`PR_SET_PDEATHSIG`); Ctrl-C reaches it through the terminal's process group. A crashed
+//! emulator, or an image that stops (a HardFault, an invalid blob: semihosting exit codes),
+//! closes the stream and is reported with its reason; a hung one misses deadlines.
+
+use std::io::{Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use crate::link::{LinkError, Recv, Transport, spawn_reader};
+
+/// An emulated board QEMU can run the link image on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Board {
+    /// Name in `qemu:<name>`, QEMU's `-machine`.
+    pub name: &'static str,
+    /// QEMU's `-cpu`.
+    pub cpu: &'static str,
+}
+
+/// Boards with the CMSDK UART the link image drives (same memory map, one source).
+pub const BOARDS: [Board; 3] = [
+    Board {
+        name: "mps2-an386",
+        cpu: "cortex-m4",
+    },
+    Board {
+        name: "mps2-an500",
+        cpu: "cortex-m7",
+    },
+    Board {
+        name: "mps2-an385",
+        cpu: "cortex-m3",
+    },
+];
+
+/// Which board, which image.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct QemuSpec {
+    pub board: Board,
+    /// The link image (ELF); default `target/embedded/<board>.elf`, where
+    /// `cargo xtask embedded` puts it.
+    pub image: PathBuf,
+}
+
+impl QemuSpec {
+    /// Parses `<board>[:<image>]`.
+    pub fn parse(s: &str) -> Option<QemuSpec> {
+        let (name, image) = match s.split_once(':') {
+            Some((name, image)) if !image.is_empty() => (name, PathBuf::from(image)),
+            Some(_) => return None,
+            None => (s, PathBuf::from(format!("target/embedded/{s}.elf"))),
+        };
+        let board = *BOARDS.iter().find(|b| b.name == name)?;
+        Some(QemuSpec { board, image })
+    }
+}
+
+/// What the board image's semihosting exit codes mean (`subsume_board::Fatal`).
+fn exit_reason(code: i32) -> &'static str {
+    match code {
+        0 => "the image exited",
+        1 => "QEMU failed (or the image stopped without a code)",
+        2 => "the blob in flash is invalid",
+        3 => "HardFault",
+        4 => "unexpected exception",
+        5 => "panic",
+        _ => "unknown exit code",
+    }
+}
+
+/// How long the image may take to boot (`from_blob`) and send its ready byte.
+const BOOT_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Reports the first byte read (the image's ready byte) on a channel.
+struct FirstByte<R> {
+    inner: R,
+    ready: Option<mpsc::Sender<()>>,
+}
+
+impl<R: Read> Read for FirstByte<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        if n > 0
+            && let Some(tx) = self.ready.take()
+        {
+            let _ = tx.send(());
+        }
+        Ok(n)
+    }
+}
+
+/// A running QEMU and the two ends of its UART.
+pub struct QemuTransport {
+    spec: QemuSpec,
+    child: Child,
+    stdin: Option<ChildStdin>,
+    frames: Receiver<Recv>,
+    stderr: Option<std::thread::JoinHandle<String>>,
+    stop: Arc<AtomicBool>,
+    closed: bool,
+    log: Option<String>,
+}
+
+impl QemuTransport {
+    /// Starts QEMU on `spec`'s image.
+    ///
+    /// # Errors
+    /// [`LinkError::Open`] if the image is missing, [`LinkError::Spawn`] if QEMU cannot
+    /// start.
+    pub fn spawn(spec: &QemuSpec) -> Result<QemuTransport, LinkError> {
+        if !spec.image.is_file() {
+            return Err(LinkError::Open {
+                path: spec.image.clone(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    "no board image (build it with `cargo xtask embedded`)",
+                ),
+            });
+        }
+        let mut cmd = Command::new("qemu-system-arm");
+        cmd.args(["-machine", spec.board.name, "-cpu", spec.board.cpu])
+            .args(["-nodefaults", "-display", "none", "-monitor", "none"])
+            .args(["-net", "none", "-chardev", "stdio,id=link,signal=off"])
+            .args(["-serial", "chardev:link"])
+            .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+            .arg(&spec.image)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        use std::os::unix::process::CommandExt;
+        // SAFETY: runs in the forked child before exec; prctl is async-signal-safe and
+        // touches no memory of the parent.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        let spawn_err = |source| LinkError::Spawn {
+            command: format!("qemu-system-arm -machine {}", spec.board.name),
+            source,
+        };
+        let mut child = cmd.spawn().map_err(spawn_err)?;
+        let missing = || spawn_err(std::io::Error::other("stdio not captured"));
+        let stdin = child.stdin.take().ok_or_else(missing)?;
+        let stdout = child.stdout.take().ok_or_else(missing)?;
+        let mut stderr = child.stderr.take().ok_or_else(missing)?;
+        let log = std::thread::spawn(move || {
+            let mut s = String::new();
+            let _ = stderr.read_to_string(&mut s);
+            s
+        });
+        let stop = Arc::new(AtomicBool::new(false));
+        let (ready_tx, ready) = mpsc::channel();
+        let stdout = FirstByte {
+            inner: stdout,
+            ready: Some(ready_tx),
+        };
+        let mut link = QemuTransport {
+            spec: spec.clone(),
+            child,
+            stdin: Some(stdin),
+            frames: spawn_reader(stdout, stop.clone()),
+            stderr: Some(log),
+            stop,
+            closed: false,
+            log: None,
+        };
+        match ready.recv_timeout(BOOT_TIMEOUT) {
+            Ok(()) => Ok(link),
+            Err(RecvTimeoutError::Timeout) => {
+                let log = link.close();
+                Err(LinkError::Down {
+                    log: format!(": no ready byte within {BOOT_TIMEOUT:?}\n{log}"),
+                })
+            }
+            Err(RecvTimeoutError::Disconnected) => Err(LinkError::Down {
+                log: format!(" before it was ready\n{}", link.close()),
+            }),
+        }
+    }
+
+    /// Stops QEMU (SIGTERM, then SIGKILL after two seconds) and says how it ended.
+    fn shut_down(&mut self) -> String {
+        self.stop.store(true, Ordering::Relaxed);
+        self.stdin = None;
+        let ended_by_itself = matches!(self.child.try_wait(), Ok(Some(_)));
+        if !ended_by_itself {
+            if let Ok(pid) = i32::try_from(self.child.id()) {
+                // SAFETY: plain FFI call; `pid` is our own child, not yet reaped.
+                unsafe { libc::kill(pid, libc::SIGTERM) };
+            }
+            let t0 = Instant::now();
+            while matches!(self.child.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(2)
+            {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            if matches!(self.child.try_wait(), Ok(None)) {
+                let _ = self.child.kill();
+            }
+        }
+        let status = self.child.wait();
+        let how = match (ended_by_itself, status.as_ref().ok().and_then(|s| s.code())) {
+            (false, _) => String::new(),
+            (true, Some(code)) => format!(
+                "qemu:{} ended by itself with code {code}: {}\n",
+                self.spec.board.name,
+                exit_reason(code)
+            ),
+            (true, None) => format!("qemu:{} was killed: {status:?}\n", self.spec.board.name),
+        };
+        let stderr = self
+            .stderr
+            .take()
+            .and_then(|h| h.join().ok())
+            .unwrap_or_default();
+        how + &stderr
+    }
+}
+
+impl Transport for QemuTransport {
+    fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        let w = self
+            .stdin
+            .as_mut()
+            .ok_or_else(|| std::io::Error::other("link closed"))?;
+        w.write_all(bytes)?;
+        w.flush()
+    }
+
+    fn recv(&mut self, deadline: Instant) -> Recv {
+        if self.closed {
+            return Recv::Closed;
+        }
+        match self
+            .frames
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+        {
+            Ok(Recv::Closed) | Err(RecvTimeoutError::Disconnected) => {
+                self.closed = true;
+                Recv::Closed
+            }
+            Ok(item) => item,
+            Err(RecvTimeoutError::Timeout) => Recv::Timeout,
+        }
+    }
+
+    fn close(&mut self) -> String {
+        if self.log.is_none() {
+            self.log = Some(self.shut_down());
+        }
+        self.log.clone().unwrap_or_default()
+    }
+}
+
+impl Drop for QemuTransport {
+    fn drop(&mut self) {
+        self.close();
+    }
+}

@@ -1,0 +1,309 @@
+//! Cortex-M: the Debian toolchain (system rustc/cargo 1.96, the standard library source
+//! for `-Zbuild-std`, lld, QEMU), the board images of `firmware/boards/mps2`, and the
+//! figures measured on the target: footprint from the ELF section headers, peak stack and
+//! instruction counts from the measurement image under QEMU (`-icount shift=0`, SysTick).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Debian packages that provide the embedded toolchain.
+pub const PACKAGES: [&str; 4] = ["rustc-web", "rust-web-src", "lld", "qemu-system-arm"];
+const SYSTEM_RUSTC: &str = "/usr/bin/rustc";
+const SYSTEM_CARGO: &str = "/usr/bin/cargo";
+const RUST_SRC: &str = "/usr/lib/rustlib/src/rust/library/core/Cargo.toml";
+const BOARD_CRATE: &str = "firmware/boards/mps2";
+
+/// One emulated board: how to build for it and how QEMU runs it.
+pub struct Board {
+    /// Name used on the command line (`qemu:<name>`) and in file names.
+    pub name: &'static str,
+    /// QEMU `-machine` and `-cpu`.
+    pub machine: &'static str,
+    pub cpu: &'static str,
+    /// Rust target triple (`-C target-cpu` is `cpu`).
+    pub triple: &'static str,
+    /// Whether the board has the CMSDK UART the link image drives.
+    pub link: bool,
+}
+
+pub const BOARDS: [Board; 4] = [
+    Board {
+        name: "mps2-an386",
+        machine: "mps2-an386",
+        cpu: "cortex-m4",
+        triple: "thumbv7em-none-eabihf",
+        link: true,
+    },
+    Board {
+        name: "mps2-an500",
+        machine: "mps2-an500",
+        cpu: "cortex-m7",
+        triple: "thumbv7em-none-eabihf",
+        link: true,
+    },
+    Board {
+        name: "mps2-an385",
+        machine: "mps2-an385",
+        cpu: "cortex-m3",
+        triple: "thumbv7m-none-eabi",
+        link: true,
+    },
+    Board {
+        name: "microbit",
+        machine: "microbit",
+        cpu: "cortex-m0",
+        triple: "thumbv6m-none-eabi",
+        link: false,
+    },
+];
+
+/// The board called `name`.
+pub fn board(name: &str) -> Result<&'static Board, String> {
+    BOARDS
+        .iter()
+        .find(|b| b.name == name)
+        .ok_or_else(|| format!("unknown board `{name}`"))
+}
+
+fn first_line(program: &str, args: &[&str]) -> Option<String> {
+    let out = Command::new(program).args(args).output().ok()?;
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let line = text.lines().next()?.trim().to_string();
+    (out.status.success() && !line.is_empty()).then_some(line)
+}
+
+/// What is missing of the embedded toolchain.
+fn missing() -> Vec<&'static str> {
+    let mut missing = Vec::new();
+    if first_line(SYSTEM_RUSTC, &["--version"]).is_none()
+        || first_line(SYSTEM_CARGO, &["--version"]).is_none()
+    {
+        missing.push("rustc-web");
+    }
+    if !Path::new(RUST_SRC).is_file() {
+        missing.push("rust-web-src");
+    }
+    if first_line("ld.lld", &["--version"]).is_none() {
+        missing.push("lld");
+    }
+    if first_line("qemu-system-arm", &["--version"]).is_none() {
+        missing.push("qemu-system-arm");
+    }
+    missing
+}
+
+fn is_root() -> bool {
+    first_line("id", &["-u"]).as_deref() == Some("0")
+}
+
+fn apt(args: &[&str]) -> Result<(), String> {
+    println!("xtask: apt-get {}", args.join(" "));
+    let status = Command::new("apt-get")
+        .args(args)
+        .env("DEBIAN_FRONTEND", "noninteractive")
+        .status()
+        .map_err(|e| format!("cannot run apt-get: {e}"))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("`apt-get {}` failed with {status}", args.join(" ")))
+    }
+}
+
+/// Makes sure the embedded toolchain is installed (as root: with apt-get; otherwise the
+/// error names the exact command) and records the versions found in
+/// `.deps/embedded.json`.
+///
+/// # Errors
+/// Packages missing and not installable, or the record cannot be written.
+pub fn setup(root: &Path) -> Result<(), String> {
+    let need = missing();
+    if !need.is_empty() {
+        let line = format!("apt-get install -y {}", PACKAGES.join(" "));
+        if !is_root() {
+            return Err(format!(
+                "the Cortex-M toolchain is missing ({}); run as root: {line}",
+                need.join(", ")
+            ));
+        }
+        let mut install = vec!["install", "-y", "--no-install-recommends"];
+        install.extend(PACKAGES);
+        if apt(&install).is_err() {
+            apt(&["update", "-q"])?;
+            apt(&install)?;
+        }
+        let still = missing();
+        if !still.is_empty() {
+            return Err(format!("still missing after {line}: {}", still.join(", ")));
+        }
+    }
+    let version = |p: &str| first_line(p, &["--version"]).unwrap_or_default();
+    let record = format!(
+        "{{\n  \"rustc\": \"{}\",\n  \"cargo\": \"{}\",\n  \"ld.lld\": \"{}\",\n  \"qemu\": \"{}\"\n}}\n",
+        version(SYSTEM_RUSTC),
+        version(SYSTEM_CARGO),
+        version("ld.lld"),
+        version("qemu-system-arm"),
+    );
+    let path = root.join(".deps").join("embedded.json");
+    atomic_file::write(&path, record.as_bytes()).map_err(|e| format!("{e}"))?;
+    println!("xtask: setup: Cortex-M toolchain: {}", version(SYSTEM_RUSTC));
+    Ok(())
+}
+
+/// Whether the embedded toolchain is there or can be installed here.
+pub fn available() -> bool {
+    missing().is_empty() || is_root()
+}
+
+/// Where the images of `board` go: `target/embedded/<board><tag>.elf` (link image) and
+/// `…-bench.elf` (measurement image).
+pub fn image(root: &Path, board: &str, tag: &str, bench: bool) -> PathBuf {
+    let suffix = if bench { "-bench" } else { "" };
+    root.join("target")
+        .join("embedded")
+        .join(format!("{board}{tag}{suffix}.elf"))
+}
+
+/// Builds the board crate for `board` with `blob` in flash and `panic-never` (the link
+/// fails if any panic path survives), and copies the images to [`image`]`(…, tag, …)`.
+///
+/// # Errors
+/// The build failed or its output is missing.
+pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str) -> Result<(), String> {
+    let target_dir = root.join("target").join("embedded").join(board.name);
+    let flags = format!(
+        "-C linker=ld.lld -C linker-flavor=ld.lld -C link-arg=-Tlink.x -C target-cpu={}",
+        board.cpu
+    );
+    let mut args = vec![
+        "build",
+        "--release",
+        "--quiet",
+        "-Zbuild-std=core,compiler_builtins",
+        "-Zbuild-std-features=compiler-builtins-mem",
+        "--target",
+        board.triple,
+        "--features",
+        "panic-never",
+        "--bin",
+        "bench",
+    ];
+    if board.link {
+        args.extend(["--bin", "subsume-board"]);
+    }
+    println!(
+        "xtask: [{}] {SYSTEM_CARGO} {} (blob {})",
+        board.name,
+        args.join(" "),
+        blob.display()
+    );
+    let status = Command::new(SYSTEM_CARGO)
+        .args(&args)
+        .current_dir(root.join(BOARD_CRATE))
+        .env("RUSTC", SYSTEM_RUSTC)
+        .env("RUSTC_BOOTSTRAP", "1")
+        .env("RUSTFLAGS", flags)
+        .env("CARGO_TARGET_DIR", &target_dir)
+        .env("SUBSUME_BLOB", root.join(blob))
+        .env_remove("RUSTUP_TOOLCHAIN")
+        .env_remove("CARGO")
+        .status()
+        .map_err(|e| format!("cannot run {SYSTEM_CARGO}: {e}"))?;
+    if !status.success() {
+        return Err(format!("board build for {} failed with {status}", board.name));
+    }
+    let out = target_dir.join(board.triple).join("release");
+    let mut copies = vec![("bench", true)];
+    if board.link {
+        copies.push(("subsume-board", false));
+    }
+    for (bin, bench) in copies {
+        let to = image(root, board.name, tag, bench);
+        std::fs::copy(out.join(bin), &to)
+            .map_err(|e| format!("cannot copy {} to {}: {e}", out.join(bin).display(), to.display()))?;
+    }
+    Ok(())
+}
+
+/// Runs the measurement image under QEMU with `-icount shift=0`; returns its `key value`
+/// lines.
+///
+/// # Errors
+/// QEMU cannot start, runs longer than two minutes, or the image exits non-zero.
+pub fn measure(board: &Board, elf: &Path) -> Result<BTreeMap<String, u64>, String> {
+    let mut child = Command::new("qemu-system-arm")
+        .args(["-machine", board.machine, "-cpu", board.cpu])
+        .args(["-nodefaults", "-display", "none", "-monitor", "none"])
+        .args(["-serial", "null", "-icount", "shift=0"])
+        .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+        .arg(elf)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
+    let t0 = Instant::now();
+    while matches!(child.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if matches!(child.try_wait(), Ok(None)) {
+        let _ = child.kill();
+        let _ = child.wait();
+        return Err(format!("{}: measurement image hung (killed after 120 s)", board.name));
+    }
+    let out = child
+        .wait_with_output()
+        .map_err(|e| format!("qemu-system-arm: {e}"))?;
+    let text = String::from_utf8_lossy(&out.stderr).into_owned()
+        + &String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        return Err(format!("{}: measurement image failed ({}): {text}", board.name, out.status));
+    }
+    Ok(text
+        .lines()
+        .filter_map(|l| {
+            let (k, v) = l.split_once(' ')?;
+            Some((k.to_string(), v.trim().parse().ok()?))
+        })
+        .collect())
+}
+
+/// Section sizes of a 32-bit little-endian ELF file, by name.
+///
+/// # Errors
+/// The file cannot be read or is not such an ELF.
+pub fn sections(elf: &Path) -> Result<BTreeMap<String, u64>, String> {
+    let bytes = std::fs::read(elf).map_err(|e| format!("{}: {e}", elf.display()))?;
+    let bad = || format!("{}: not a 32-bit little-endian ELF", elf.display());
+    let u16_at = |o: usize| -> Option<u64> {
+        Some(u64::from(u16::from_le_bytes(bytes.get(o..o + 2)?.try_into().ok()?)))
+    };
+    let u32_at = |o: usize| -> Option<u64> {
+        Some(u64::from(u32::from_le_bytes(bytes.get(o..o + 4)?.try_into().ok()?)))
+    };
+    if bytes.get(..6) != Some(&[0x7f, b'E', b'L', b'F', 1, 1][..]) {
+        return Err(bad());
+    }
+    let shoff = u32_at(0x20).ok_or_else(bad)? as usize;
+    let shentsize = u16_at(0x2e).ok_or_else(bad)? as usize;
+    let shnum = u16_at(0x30).ok_or_else(bad)? as usize;
+    let shstrndx = u16_at(0x32).ok_or_else(bad)? as usize;
+    let header = |i: usize| shoff + i * shentsize;
+    let strtab = u32_at(header(shstrndx) + 16).ok_or_else(bad)? as usize;
+    let mut out = BTreeMap::new();
+    for i in 0..shnum {
+        let h = header(i);
+        let name_at = strtab + u32_at(h).ok_or_else(bad)? as usize;
+        let name = bytes.get(name_at..).ok_or_else(bad)?;
+        let end = name.iter().position(|&b| b == 0).ok_or_else(bad)?;
+        let name = String::from_utf8_lossy(&name[..end]).into_owned();
+        let size = u32_at(h + 20).ok_or_else(bad)?;
+        if !name.is_empty() {
+            out.insert(name, size);
+        }
+    }
+    Ok(out)
+}
