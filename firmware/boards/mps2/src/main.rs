@@ -23,8 +23,9 @@ fn main() -> ! {
     // the receiver is on (QEMU drops bytes that arrive before the UART is enabled).
     uart.write_all(&[0]);
     loop {
-        if let Some(byte) = uart.try_read() {
-            fw.feed(&[byte], &mut |reply| uart.write_all(reply));
+        match uart.try_read() {
+            Some(byte) => fw.feed(&[byte], &mut |reply| uart.write_all(reply)),
+            None => uart.wait_for_byte(),
         }
     }
 }

@@ -11,6 +11,14 @@ const STATE_TX_FULL: u32 = 1 << 0;
 const STATE_RX_FULL: u32 = 1 << 1;
 const CTRL_TX_EN: u32 = 1 << 0;
 const CTRL_RX_EN: u32 = 1 << 1;
+const CTRL_RX_INT_EN: u32 = 1 << 3;
+const INTSTATUS: usize = 0x0C;
+const INT_RX: u32 = 1 << 1;
+/// NVIC set-enable and clear-pending registers for interrupts 0–31.
+const NVIC_ISER0: usize = 0xE000_E100;
+const NVIC_ICPR0: usize = 0xE000_E280;
+/// UART0's receive interrupt on MPS2 AN385 / AN386 / AN500.
+const UART0_RX_IRQ: u32 = 0;
 
 /// Base address of UART0 on MPS2 AN385, AN386 and AN500.
 pub const UART0: usize = 0x4000_4000;
@@ -57,6 +65,31 @@ impl Uart {
             Some(self.read_reg(DATA) as u8)
         } else {
             None
+        }
+    }
+
+    /// Sleeps (`WFI`) until a byte is waiting. Interrupts stay masked (`PRIMASK`): the
+    /// receive interrupt only wakes the core, no handler runs. Saves power on a board and
+    /// frees the host CPU under QEMU, where a busy-polling guest takes a whole core.
+    pub fn wait_for_byte(&mut self) {
+        self.write_reg(CTRL, CTRL_TX_EN | CTRL_RX_EN | CTRL_RX_INT_EN);
+        // SAFETY: masks interrupts and enables UART0's receive line in the NVIC; nothing in
+        // this image relies on interrupt handlers.
+        unsafe {
+            core::arch::asm!("cpsid i", options(nomem, nostack));
+            write_volatile(NVIC_ISER0 as *mut u32, 1 << UART0_RX_IRQ);
+        }
+        loop {
+            // Clear first, then look: a byte arriving after the look leaves the interrupt
+            // pending, and a pending interrupt ends the WFI at once.
+            self.write_reg(INTSTATUS, INT_RX);
+            // SAFETY: clears the pending bit of UART0's receive interrupt only.
+            unsafe { write_volatile(NVIC_ICPR0 as *mut u32, 1 << UART0_RX_IRQ) };
+            if self.read_reg(STATE) & STATE_RX_FULL != 0 {
+                return;
+            }
+            // SAFETY: waits for an interrupt; the core resumes here.
+            unsafe { core::arch::asm!("wfi", options(nomem, nostack)) };
         }
     }
 
