@@ -110,7 +110,10 @@ mod tests {
     fn malformed_input_is_refused() {
         let mut out = [0u8; 16];
         assert_eq!(decode(&[0x05, 1, 2], &mut out), Err(CobsError::Malformed));
-        assert_eq!(decode(&[0x02, 1, 0, 1], &mut out), Err(CobsError::Malformed));
+        assert_eq!(
+            decode(&[0x02, 1, 0, 1], &mut out),
+            Err(CobsError::Malformed)
+        );
         assert_eq!(decode(&[0x00], &mut out), Err(CobsError::Malformed));
         assert_eq!(decode(&[0x03, 1, 2], &mut [0u8; 1]), Err(CobsError::Full));
         assert_eq!(encode(&[1, 2, 3], &mut [0u8; 4]), Err(CobsError::Full));

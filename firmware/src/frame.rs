@@ -336,9 +336,16 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
             seq,
         });
     }
-    match postcard::take_from_bytes::<Payload>(env.payload) {
-        Ok((payload, [])) => Ok(Frame { seq, payload }),
-        _ => Err(FrameError::Payload { seq }),
+    let payload = match postcard::take_from_bytes::<Payload>(env.payload) {
+        Ok((payload, [])) => payload,
+        _ => return Err(FrameError::Payload { seq }),
+    };
+    // The payload has one spelling too (found by tests/mutated_frames.rs: a re-sealed edit
+    // decoded to a payload that encodes differently).
+    let mut pbuf = [0u8; MAX_PAYLOAD];
+    match postcard::to_slice(&payload, &mut pbuf) {
+        Ok(canonical) if canonical == env.payload => Ok(Frame { seq, payload }),
+        _ => Err(FrameError::NonCanonical),
     }
 }
 

@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 use crate::arch::{ModelKind, Role, TensorSpec};
 use crate::crc32::crc32;
 
+pub(crate) mod table;
+
 /// First four bytes of every blob.
 pub const MAGIC: [u8; 4] = *b"SBPL";
 /// The only format version this decoder reads.
@@ -397,83 +399,6 @@ pub fn layout(kind: ModelKind, precision: Precision) -> impl Iterator<Item = Lay
         .into_iter()
         .flatten()
     })
-}
-
-/// Checks `raw`'s table against [`layout`] and every f32 value, and hands each tensor's
-/// bytes to `sink` in layout order.
-pub(crate) fn validate<'a>(
-    raw: &RawBlob<'a>,
-    mut sink: impl FnMut(&LayoutEntry, &'a [u8]),
-) -> Result<(), BlobError> {
-    let h = &raw.header;
-    if !(h.obs_clip.is_finite() && h.obs_clip > 0.0) {
-        return Err(BlobError::BadClip);
-    }
-    let mut entries = h.tensors.iter().enumerate();
-    let mut offset = 0usize;
-    for want in layout(h.kind, h.precision) {
-        let Some((index, got)) = entries.next() else {
-            return Err(BlobError::MissingTensor { name: want.name });
-        };
-        if got.name != want.name {
-            let known = layout(h.kind, h.precision).any(|l| l.name == got.name);
-            return Err(if known {
-                BlobError::TensorOutOfOrder { index }
-            } else {
-                BlobError::UnexpectedTensor { index }
-            });
-        }
-        let shape_ok = got.shape.len() == want.rank
-            && got
-                .shape
-                .iter()
-                .zip(&want.dims)
-                .all(|(&g, &w)| usize::try_from(g) == Ok(w));
-        if !shape_ok {
-            return Err(BlobError::ShapeMismatch { name: want.name });
-        }
-        if got.dtype != want.dtype {
-            return Err(BlobError::DTypeMismatch { name: want.name });
-        }
-        if usize::try_from(got.offset) != Ok(offset) {
-            return Err(BlobError::BadOffset { name: want.name });
-        }
-        if usize::try_from(got.len) != Ok(want.byte_len()) {
-            return Err(BlobError::BadLength { name: want.name });
-        }
-        let bytes = raw.bytes(got).ok_or(BlobError::Truncated)?;
-        check_values(&want, bytes)?;
-        offset += bytes.len();
-        sink(&want, bytes);
-    }
-    if let Some((index, _)) = entries.next() {
-        return Err(BlobError::UnexpectedTensor { index });
-    }
-    if offset != raw.data.len() {
-        return Err(BlobError::TrailingData);
-    }
-    Ok(())
-}
-
-fn check_values(entry: &LayoutEntry, bytes: &[u8]) -> Result<(), BlobError> {
-    if entry.dtype != DType::F32 {
-        return Ok(()); // every byte is a valid int8 weight
-    }
-    let is_std = entry.name == "normalizer.std";
-    for (index, b) in bytes.as_chunks::<4>().0.iter().enumerate() {
-        let v = f32::from_le_bytes(*b);
-        let name = entry.name;
-        if entry.is_scale {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(BlobError::BadScale { name, index });
-            }
-        } else if !v.is_finite() {
-            return Err(BlobError::NonFiniteWeight { name, index });
-        } else if is_std && v <= 0.0 {
-            return Err(BlobError::BadNormalizer { index });
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

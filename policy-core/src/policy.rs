@@ -271,10 +271,9 @@ impl<'a> Policy<'a> {
     /// # Errors
     /// A [`BlobError`] naming the first problem found.
     pub fn from_blob(blob: &'a [u8]) -> Result<Policy<'a>, BlobError> {
-        let raw = blob::parse_checked(blob)?;
         let mut tensors: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
         let mut scales: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
-        blob::validate(&raw, |entry, bytes| {
+        let header = blob::table::check(blob, |entry, bytes| {
             let slot = TENSORS.iter().position(|t| t.name == entry.spec.name);
             let table = if entry.is_scale {
                 &mut scales
@@ -285,7 +284,7 @@ impl<'a> Policy<'a> {
                 *s = bytes;
             }
         })?;
-        let precision = raw.header.precision;
+        let precision = header.precision;
         let f32s = |i: usize| tensors.get(i).map_or(&[][..], |b| b.as_chunks::<4>().0);
         let linear = |i: usize| {
             let w = match precision {
@@ -297,7 +296,7 @@ impl<'a> Policy<'a> {
             };
             Linear { w, b: f32s(i + 1) }
         };
-        let kind = raw.header.kind;
+        let kind = header.kind;
         let mut heads = [None; Head::COUNT];
         for (slot, head) in heads.iter_mut().zip(Head::ALL) {
             if kind.has_head(head) {
@@ -323,8 +322,8 @@ impl<'a> Policy<'a> {
         Ok(Policy {
             kind,
             precision,
-            crc: raw.stored_crc,
-            obs_clip: raw.header.obs_clip,
+            crc: header.stored_crc,
+            obs_clip: header.obs_clip,
             norm_mean: f32s(NORM_MEAN),
             norm_std: f32s(NORM_STD),
             features: [linear(FEATURES[0]), linear(FEATURES[1])],

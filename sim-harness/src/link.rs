@@ -560,7 +560,10 @@ impl Write for Patient {
 
 /// Reads `r` until end of stream or `stop`, sending frames as they complete. A
 /// non-blocking `r` is polled every 100 µs.
-pub(crate) fn spawn_reader(mut r: impl Read + Send + 'static, stop: Arc<AtomicBool>) -> Receiver<Recv> {
+pub(crate) fn spawn_reader(
+    mut r: impl Read + Send + 'static,
+    stop: Arc<AtomicBool>,
+) -> Receiver<Recv> {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let mut splitter: Splitter = Splitter::new();

@@ -25,9 +25,13 @@ fn blob(name: &str) -> Vec<u8> {
     std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+fn qemu_on(board: &str) -> ControllerSpec {
+    let image = root().join(format!("target/embedded/{board}.elf"));
+    format!("qemu:{board}:{}", image.display()).parse().unwrap()
+}
+
 fn qemu() -> ControllerSpec {
-    let image = root().join(format!("target/embedded/{BOARD}.elf"));
-    format!("qemu:{BOARD}:{}", image.display()).parse().unwrap()
+    qemu_on(BOARD)
 }
 
 #[test]
@@ -35,12 +39,15 @@ fn qemu() -> ControllerSpec {
 fn handshake_reports_the_blob_in_flash_and_refuses_another() {
     let int8 = blob("deployed-int8.blob");
     let opts = LinkOptions::default();
-    let mut link = qemu().connect(&int8, &opts).expect("handshake");
-    link.begin_episode(0).expect("reset");
-    let counters = link.firmware_counters().expect("stats");
-    assert_eq!(counters.resets, 1);
-    let log = link.close();
-    assert!(!log.contains("ended by itself"), "{log}");
+    // One source, two cores: the Cortex-M4F and the Cortex-M7 image.
+    for board in ["mps2-an386", "mps2-an500"] {
+        let mut link = qemu_on(board).connect(&int8, &opts).expect("handshake");
+        link.begin_episode(0).expect("reset");
+        let counters = link.firmware_counters().expect("stats");
+        assert_eq!(counters.resets, 1, "{board}");
+        let log = link.close();
+        assert!(!log.contains("ended by itself"), "{board}: {log}");
+    }
     // The image holds the int8 blob: a harness expecting the f32 one must refuse it.
     let f32 = blob("deployed-f32.blob");
     match qemu().connect(&f32, &opts) {
@@ -71,7 +78,11 @@ fn closed_loop_over_the_emulated_uart_is_bit_exact_and_at_parity() {
         &seeds,
     )
     .expect("closed loop over qemu");
-    assert_eq!(run.link.steps, run.link.ok, "every step answered: {:?}", run.link);
+    assert_eq!(
+        run.link.steps, run.link.ok,
+        "every step answered: {:?}",
+        run.link
+    );
     // The same observations through the host's int8 path: identical bits.
     let host = Policy::from_blob(&int8).unwrap();
     let mut steps = 0;

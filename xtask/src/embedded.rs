@@ -60,11 +60,56 @@ pub const BOARDS: [Board; 4] = [
 ];
 
 /// The board called `name`.
-pub fn board(name: &str) -> Result<&'static Board, String> {
+fn board(name: &str) -> Result<&'static Board, String> {
     BOARDS
         .iter()
         .find(|b| b.name == name)
         .ok_or_else(|| format!("unknown board `{name}`"))
+}
+
+/// `cargo xtask test`'s part: builds the M4 and M7 link images (panic-never) and runs the
+/// QEMU tests (handshake on both, closed-loop parity and bit-exactness on the M4). Skipped
+/// with a warning where the toolchain is missing and cannot be installed (not root).
+///
+/// # Errors
+/// Setup, a build or a test failed.
+pub fn test(root: &Path) -> Result<(), String> {
+    if !available() {
+        eprintln!(
+            "xtask: warning: skipping the Cortex-M checks: run as root: apt-get install -y {}",
+            PACKAGES.join(" ")
+        );
+        return Ok(());
+    }
+    setup(root)?;
+    let blob = Path::new("policy-core/tests/data/deployed-int8.blob");
+    for name in ["mps2-an386", "mps2-an500"] {
+        build(root, board(name)?, blob, "")?;
+    }
+    crate::cargo(
+        root,
+        &[
+            "test",
+            "-p",
+            "sim-harness",
+            "--test",
+            "qemu_board",
+            "--",
+            "--ignored",
+        ],
+    )
+}
+
+/// The M4 link image with the demo's freshly trained `blob` in flash, at
+/// `target/embedded/mps2-an386-demo.elf`.
+///
+/// # Errors
+/// Setup or the build failed.
+pub fn demo_image(root: &Path, blob: &Path) -> Result<PathBuf, String> {
+    setup(root)?;
+    let board = board("mps2-an386")?;
+    build(root, board, blob, "-demo")?;
+    Ok(image(root, board.name, "-demo", false))
 }
 
 fn first_line(program: &str, args: &[&str]) -> Option<String> {
@@ -149,12 +194,15 @@ pub fn setup(root: &Path) -> Result<(), String> {
     );
     let path = root.join(".deps").join("embedded.json");
     atomic_file::write(&path, record.as_bytes()).map_err(|e| format!("{e}"))?;
-    println!("xtask: setup: Cortex-M toolchain: {}", version(SYSTEM_RUSTC));
+    println!(
+        "xtask: setup: Cortex-M toolchain: {}",
+        version(SYSTEM_RUSTC)
+    );
     Ok(())
 }
 
 /// Whether the embedded toolchain is there or can be installed here.
-pub fn available() -> bool {
+fn available() -> bool {
     missing().is_empty() || is_root()
 }
 
@@ -213,7 +261,10 @@ pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str) -> Result<(), S
         .status()
         .map_err(|e| format!("cannot run {SYSTEM_CARGO}: {e}"))?;
     if !status.success() {
-        return Err(format!("board build for {} failed with {status}", board.name));
+        return Err(format!(
+            "board build for {} failed with {status}",
+            board.name
+        ));
     }
     let out = target_dir.join(board.triple).join("release");
     let mut copies = vec![("bench", true)];
@@ -222,8 +273,13 @@ pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str) -> Result<(), S
     }
     for (bin, bench) in copies {
         let to = image(root, board.name, tag, bench);
-        std::fs::copy(out.join(bin), &to)
-            .map_err(|e| format!("cannot copy {} to {}: {e}", out.join(bin).display(), to.display()))?;
+        std::fs::copy(out.join(bin), &to).map_err(|e| {
+            format!(
+                "cannot copy {} to {}: {e}",
+                out.join(bin).display(),
+                to.display()
+            )
+        })?;
     }
     Ok(())
 }
@@ -252,15 +308,21 @@ pub fn measure(board: &Board, elf: &Path) -> Result<BTreeMap<String, u64>, Strin
     if matches!(child.try_wait(), Ok(None)) {
         let _ = child.kill();
         let _ = child.wait();
-        return Err(format!("{}: measurement image hung (killed after 120 s)", board.name));
+        return Err(format!(
+            "{}: measurement image hung (killed after 120 s)",
+            board.name
+        ));
     }
     let out = child
         .wait_with_output()
         .map_err(|e| format!("qemu-system-arm: {e}"))?;
-    let text = String::from_utf8_lossy(&out.stderr).into_owned()
-        + &String::from_utf8_lossy(&out.stdout);
+    let text =
+        String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
     if !out.status.success() {
-        return Err(format!("{}: measurement image failed ({}): {text}", board.name, out.status));
+        return Err(format!(
+            "{}: measurement image failed ({}): {text}",
+            board.name, out.status
+        ));
     }
     Ok(text
         .lines()
@@ -279,10 +341,14 @@ pub fn sections(elf: &Path) -> Result<BTreeMap<String, u64>, String> {
     let bytes = std::fs::read(elf).map_err(|e| format!("{}: {e}", elf.display()))?;
     let bad = || format!("{}: not a 32-bit little-endian ELF", elf.display());
     let u16_at = |o: usize| -> Option<u64> {
-        Some(u64::from(u16::from_le_bytes(bytes.get(o..o + 2)?.try_into().ok()?)))
+        Some(u64::from(u16::from_le_bytes(
+            bytes.get(o..o + 2)?.try_into().ok()?,
+        )))
     };
     let u32_at = |o: usize| -> Option<u64> {
-        Some(u64::from(u32::from_le_bytes(bytes.get(o..o + 4)?.try_into().ok()?)))
+        Some(u64::from(u32::from_le_bytes(
+            bytes.get(o..o + 4)?.try_into().ok()?,
+        )))
     };
     if bytes.get(..6) != Some(&[0x7f, b'E', b'L', b'F', 1, 1][..]) {
         return Err(bad());

@@ -2,6 +2,8 @@
 //! test suite and the benchmarks. Uses only std (plus clap) so it builds before anything is
 //! provisioned.
 
+mod embedded;
+mod embedded_report;
 mod setup;
 
 use std::path::{Path, PathBuf};
@@ -19,7 +21,17 @@ struct Cli {
 #[derive(Subcommand)]
 enum Task {
     /// Fetch MuJoCo 3.17.0 and the Fetch model into .deps/ (idempotent).
-    Setup,
+    Setup {
+        /// Also install the Cortex-M toolchain (Debian packages; as root) and record it.
+        #[arg(long)]
+        embedded: bool,
+    },
+    /// Build the Cortex-M board images and print the footprint and instruction counts
+    /// measured on the emulated targets.
+    Embedded {
+        /// Boards to build (default: all): mps2-an386, mps2-an500, mps2-an385, microbit.
+        boards: Vec<String>,
+    },
     /// The main job: set up, build, and run the pipeline end to end.
     Demo,
     /// Set up, then run formatting and lint checks and the whole test suite.
@@ -32,7 +44,14 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let root = workspace_root();
     let result = match cli.command {
-        Task::Setup => setup::run(&root).map(|_| ()),
+        Task::Setup { embedded } => setup::run(&root).and_then(|_| {
+            if embedded {
+                embedded::setup(&root)
+            } else {
+                Ok(())
+            }
+        }),
+        Task::Embedded { boards } => embedded_report::run(&root, &boards),
         Task::Demo => setup::run(&root).and_then(|_| demo(&root)),
         Task::Test => setup::run(&root).and_then(|_| test(&root)),
         Task::Bench => setup::run(&root).and_then(|_| bench(&root)),
@@ -119,6 +138,12 @@ fn demo(root: &Path) -> Result<(), String> {
     parity("inproc", "1000", "parity-inproc.json")?;
     let exec = format!("exec:{} {int8}", bin("firmware-host").display());
     parity(&exec, "200", "parity-link.json")?;
+    let board = embedded::demo_image(root, Path::new(&int8))?;
+    parity(
+        &format!("qemu:mps2-an386:{}", board.display()),
+        "1000",
+        "parity-qemu.json",
+    )?;
     run(
         &bin("sim-harness"),
         &[
@@ -143,6 +168,7 @@ fn demo(root: &Path) -> Result<(), String> {
         root,
     )?;
     footprint(root)?;
+    embedded_report::run(root, &["mps2-an386".to_string()])?;
     print_summary(&out, started.elapsed().as_secs_f64())
 }
 
@@ -246,6 +272,25 @@ fn print_summary(out: &Path, seconds: f64) -> Result<(), String> {
         n(&link, "p50_us"),
         n(&link, "p99_us")
     );
+    if let Ok(qemu) = read("parity-qemu.json") {
+        println!(
+            "| parity over qemu:mps2-an386 (Cortex-M4 UART), {} episodes: success f32 / int8 | {} / {} |",
+            n(&qemu, "episodes"),
+            pct(&qemu, "reference_success"),
+            pct(&qemu, "candidate_success")
+        );
+        println!(
+            "| parity over qemu:mps2-an386: behaviour agreement, success delta (passed) | {}, {} pp ({}) |",
+            pct(&qemu, "behaviour_agreement"),
+            secs(&qemu, "success_delta_pp"),
+            qemu.contains("\"passed\": true")
+        );
+        println!(
+            "| parity over qemu:mps2-an386: round trip p50 / p99 | {} / {} µs |",
+            n(&qemu, "p50_us"),
+            n(&qemu, "p99_us")
+        );
+    }
     println!();
     println!("Run directory, plots and parity reports: {}", out.display());
     Ok(())
@@ -298,7 +343,8 @@ fn test(root: &Path) -> Result<(), String> {
             "policy-core/examples/firmware/Cargo.toml",
         ],
     )?;
-    footprint(root)
+    footprint(root)?;
+    embedded::test(root)
 }
 
 /// policy-core's footprint bench: measures state, stack and blob sizes, and exits

@@ -33,6 +33,13 @@ pub fn capacity() -> usize {
     top - low
 }
 
+/// Bytes of stack in use at the caller (from the top of the stack to its stack pointer).
+#[inline(always)]
+pub fn depth() -> usize {
+    let (_, top) = bounds();
+    top.saturating_sub(sp())
+}
+
 /// Paints the free stack.
 #[inline(never)]
 pub fn paint() {

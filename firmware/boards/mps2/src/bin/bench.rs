@@ -27,6 +27,12 @@ fn observation(t: u32) -> [f32; OBS_DIM] {
     obs
 }
 
+/// Kept out of line so its frame is its own, not part of `main`'s.
+#[inline(never)]
+fn from_blob() -> Result<Policy<'static>, policy_core::BlobError> {
+    Policy::from_blob(BLOB)
+}
+
 fn report(key: &str, value: u64) {
     Line::new().str(key).str(" ").num(value).emit();
 }
@@ -38,9 +44,11 @@ fn main() -> ! {
     report("calibration_instructions", 2 * u64::from(CALIBRATION));
     report("calibration_ticks", u64::from(systick::calibrate(CALIBRATION)));
 
+    // The caller's share of every peak below: this frame (its locals) and the reset code.
+    report("main_frame_bytes", stack::depth() as u64);
     stack::paint();
     let t0 = systick::now();
-    let policy = Policy::from_blob(BLOB);
+    let policy = from_blob();
     let ticks = systick::since(t0, systick::now());
     report("from_blob_stack_bytes", stack::peak() as u64);
     report("from_blob_ticks", u64::from(ticks));
