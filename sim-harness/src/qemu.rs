@@ -186,9 +186,12 @@ impl QemuTransport {
                     log: format!(": no ready byte within {BOOT_TIMEOUT:?}\n{log}"),
                 })
             }
-            Err(RecvTimeoutError::Disconnected) => Err(LinkError::Down {
-                log: format!(" before it was ready\n{}", link.close()),
-            }),
+            Err(RecvTimeoutError::Disconnected) => {
+                link.closed = true;
+                Err(LinkError::Down {
+                    log: format!(" before it was ready\n{}", link.close()),
+                })
+            }
         }
     }
 
@@ -196,6 +199,14 @@ impl QemuTransport {
     fn shut_down(&mut self) -> String {
         self.stop.store(true, Ordering::Relaxed);
         self.stdin = None;
+        if self.closed {
+            // The stream ended: QEMU is exiting on its own; let it, to learn its code.
+            let t0 = Instant::now();
+            while matches!(self.child.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(2)
+            {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
         let ended_by_itself = matches!(self.child.try_wait(), Ok(Some(_)));
         if !ended_by_itself {
             if let Ok(pid) = i32::try_from(self.child.id()) {

@@ -119,3 +119,26 @@ fn closed_loop_over_the_emulated_uart_is_bit_exact_and_at_parity() {
     assert!(report.passed, "{:?}", report.failures);
     assert!(report.latency.is_some_and(|l| l.p99_us.is_some()));
 }
+
+#[test]
+#[ignore = "needs qemu-system-arm and the board image (cargo xtask embedded)"]
+fn an_emulator_that_stops_is_a_reported_fault_with_its_reason() {
+    // The measurement image never answers on the UART: it measures, then stops QEMU
+    // through semihosting. The link must fail with that reason, not hang.
+    let image = root().join(format!("target/embedded/{BOARD}-bench.elf"));
+    let spec: ControllerSpec = format!("qemu:{BOARD}:{}", image.display()).parse().unwrap();
+    let t0 = std::time::Instant::now();
+    match spec.connect(&blob("deployed-int8.blob"), &LinkOptions::default()) {
+        Err(LinkError::Down { log }) => {
+            assert!(log.contains("ended by itself with code 0"), "{log}")
+        }
+        Err(e) => panic!("expected the link to go down, got {e}"),
+        Ok(_) => panic!("expected the link to go down, got a link"),
+    }
+    assert!(t0.elapsed() < std::time::Duration::from_secs(30));
+    let missing: ControllerSpec = format!("qemu:{BOARD}:/nonexistent.elf").parse().unwrap();
+    assert!(matches!(
+        missing.connect(&blob("deployed-int8.blob"), &LinkOptions::default()),
+        Err(LinkError::Open { .. })
+    ));
+}
