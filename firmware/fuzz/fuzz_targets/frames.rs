@@ -12,12 +12,14 @@ use libfuzzer_sys::fuzz_target;
 use policy_core::Policy;
 
 static BLOB: &[u8] = include_bytes!("../../../policy-core/tests/data/deployed-int8.blob");
+/// Decoded once: the target is the frame path, not the blob decoder (fuzzed on its own).
+static POLICY: std::sync::OnceLock<Option<Policy<'static>>> = std::sync::OnceLock::new();
 
 fuzz_target!(|data: &[u8]| {
     let Some((&mode, rest)) = data.split_first() else {
         return;
     };
-    let Ok(policy) = Policy::from_blob(BLOB) else {
+    let Some(policy) = *POLICY.get_or_init(|| Policy::from_blob(BLOB).ok()) else {
         return;
     };
     let mut fw = Firmware::new(policy);
