@@ -31,6 +31,9 @@ enum Task {
     Embedded {
         /// Boards to build (default: all): mps2-an386, mps2-an500, mps2-an385, microbit.
         boards: Vec<String>,
+        /// Instead: `cargo xtask test`'s Cortex-M part (M4 and M7 images, QEMU tests).
+        #[arg(long)]
+        check: bool,
     },
     /// The main job: set up, build, and run the pipeline end to end.
     Demo,
@@ -51,7 +54,8 @@ fn main() -> ExitCode {
                 Ok(())
             }
         }),
-        Task::Embedded { boards } => embedded_report::run(&root, &boards),
+        Task::Embedded { check: true, .. } => embedded::test(&root),
+        Task::Embedded { boards, .. } => embedded_report::run(&root, &boards),
         Task::Demo => setup::run(&root).and_then(|_| demo(&root)),
         Task::Test => setup::run(&root).and_then(|_| test(&root)),
         Task::Bench => setup::run(&root).and_then(|_| bench(&root)),
