@@ -101,8 +101,8 @@ struct RunArgs {
     task: String,
     #[arg(long, default_value = "cube")]
     object: String,
-    /// inproc | loopback | exec:<command> | serial:<path>. Default: inproc for parity,
-    /// loopback for faults.
+    /// inproc | loopback | exec:<command> | serial:<path> | qemu:<board>[:<image>].
+    /// Default: inproc for parity, loopback for faults.
     #[arg(long)]
     controller: Option<String>,
     /// Reply deadline per control step, milliseconds (wall clock).
