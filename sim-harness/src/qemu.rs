@@ -281,3 +281,23 @@ impl Drop for QemuTransport {
         self.close();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn specs_name_a_known_board_and_optionally_an_image() {
+        let s = QemuSpec::parse("mps2-an386").unwrap();
+        assert_eq!((s.board.name, s.board.cpu), ("mps2-an386", "cortex-m4"));
+        assert_eq!(s.image, PathBuf::from("target/embedded/mps2-an386.elf"));
+        let s = QemuSpec::parse("mps2-an500:/tmp/a:b.elf").unwrap();
+        assert_eq!(
+            (s.board.cpu, s.image),
+            ("cortex-m7", PathBuf::from("/tmp/a:b.elf"))
+        );
+        assert_eq!(QemuSpec::parse("microbit"), None); // no CMSDK UART
+        assert_eq!(QemuSpec::parse("mps2-an386:"), None);
+        assert!("qemu:nope".parse::<crate::link::ControllerSpec>().is_err());
+    }
+}
