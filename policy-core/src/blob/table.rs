@@ -1,8 +1,8 @@
 //! The tensor table read one entry at a time: [`crate::Policy::from_blob`]'s path.
 //!
-//! A decoded [`Header`](super::Header) holds the whole table (40 entries, 1.3 KiB on a
-//! 32-bit target), and postcard moves it through several frames on the way out: that made
-//! `from_blob` take 12 KiB of stack on x86-64 (4.4 KiB now; 1.5 KiB on a Cortex-M4). Here the table is
+//! A decoded [`Header`](super::Header) holds the whole table (up to 40 entries), and
+//! postcard moves it through several frames on the way out: that made `from_blob` take
+//! 12 KiB of stack on x86-64 (4.4 KiB now; 1.5 KiB on a Cortex-M4). Here the table is
 //! walked twice with a serde visitor that holds one [`TensorEntry`] at a time: once for its
 //! structure (so a malformed header is reported exactly as [`super::parse`] reports it),
 //! once to judge each entry against the layout, in the order and with the errors of the
