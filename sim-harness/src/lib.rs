@@ -12,6 +12,7 @@ pub mod layout;
 pub mod link;
 pub mod linked;
 pub mod parity;
+pub mod qemu;
 pub mod rollout;
 pub mod scenario;
 pub mod scene;

@@ -23,6 +23,9 @@ pub enum ControllerSpec {
     Exec(String),
     /// A serial device or pty opened read+write in raw mode.
     Serial(PathBuf),
+    /// The board image on an emulated Cortex-M board, e.g. `qemu:mps2-an386` (see
+    /// [`crate::qemu`]).
+    Qemu(crate::qemu::QemuSpec),
 }
 
 impl std::str::FromStr for ControllerSpec {
@@ -37,6 +40,9 @@ impl std::str::FromStr for ControllerSpec {
             Some(("serial", path)) if !path.is_empty() => {
                 Ok(ControllerSpec::Serial(PathBuf::from(path)))
             }
+            Some(("qemu", spec)) => crate::qemu::QemuSpec::parse(spec)
+                .map(ControllerSpec::Qemu)
+                .ok_or_else(|| LinkError::BadSpec(s.to_string())),
             _ => Err(LinkError::BadSpec(s.to_string())),
         }
     }
@@ -50,6 +56,7 @@ impl std::fmt::Display for ControllerSpec {
             ControllerSpec::Loopback => f.write_str("loopback"),
             ControllerSpec::Exec(cmd) => write!(f, "exec:{cmd}"),
             ControllerSpec::Serial(path) => write!(f, "serial:{}", path.display()),
+            ControllerSpec::Qemu(q) => write!(f, "qemu:{}:{}", q.board.name, q.image.display()),
         }
     }
 }
@@ -92,6 +99,9 @@ impl ControllerSpec {
             ControllerSpec::Loopback => framed(LoopbackTransport::new(policy), opts, &policy),
             ControllerSpec::Exec(cmd) => framed(exec::spawn(cmd)?, opts, &policy),
             ControllerSpec::Serial(path) => framed(serial::open(path)?, opts, &policy),
+            ControllerSpec::Qemu(spec) => {
+                framed(crate::qemu::QemuTransport::spawn(spec)?, opts, &policy)
+            }
         }
     }
 }
@@ -124,7 +134,8 @@ impl Default for LinkOptions {
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
     #[error(
-        "unknown controller `{0}` (expected inproc, loopback, exec:<command> or serial:<path>)"
+        "unknown controller `{0}` (expected inproc, loopback, exec:<command>, serial:<path> or \
+         qemu:<board>[:<image>])"
     )]
     BadSpec(String),
     #[error("invalid blob: {0}")]
