@@ -1,8 +1,10 @@
-//! sim-harness: the MuJoCo Fetch pick-and-place simulator, scenario replay, and (later)
+//! sim-harness: the MuJoCo Fetch pick-and-place simulator, scenario replay, and
 //! closed-loop runs of exported policies.
 //!
 //! One [`Scene`] per object holds the shared model; one [`FetchEnv`] per thread holds a
 //! `MjData`. [`layout`] is the single definition of the observation and action vectors.
+//! Episodes run in [`rollout`]; over a controller link ([`link`]) they run in [`linked`],
+//! which [`parity`] and the fault sweeps ([`faults`]) build on.
 
 pub mod env;
 pub mod error;

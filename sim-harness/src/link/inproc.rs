@@ -8,7 +8,7 @@ use crate::layout::POLICY_INPUT_LEN;
 use crate::rollout::{Controller as _, PolicyController, Sequencing};
 
 /// policy-core called directly, through the one adapter
-/// ([`PolicyController`](crate::rollout::PolicyController)).
+/// ([`PolicyController`]).
 pub struct InprocLink<'a> {
     controller: PolicyController<'a>,
     stats: LinkStats,

@@ -1,5 +1,6 @@
-//! The linked-run engine: closed-loop episodes whose actions come over a [`PolicyLink`],
-//! one link per thread, with optional faults around it. Parity runs it without faults;
+//! The linked-run engine: closed-loop episodes whose actions come over a
+//! [`PolicyLink`](crate::link::PolicyLink), one link per thread, with optional faults around
+//! it. Parity runs it without faults;
 //! fault sweeps ([`crate::faults`]) run it once per fault level.
 //!
 //! Observation noise and added latency are applied here, around the link
