@@ -1,7 +1,7 @@
 //! The linked-run engine: closed-loop episodes whose actions come over a
 //! [`PolicyLink`](crate::link::PolicyLink), one link per thread, with optional faults around
-//! it. Parity runs it without faults;
-//! fault sweeps ([`crate::faults`]) run it once per fault level.
+//! it. Parity runs it without faults; fault sweeps ([`crate::faults`]) run it once per
+//! fault level.
 //!
 //! Observation noise and added latency are applied here, around the link
 //! ([`LinkedController`]), so they work for every controller; dropped and corrupted frames
