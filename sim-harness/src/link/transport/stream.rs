@@ -6,11 +6,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::thread::JoinHandle;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use firmware::frame::{Split, Splitter};
 
 use super::{Recv, Transport};
+
+/// How long closing waits for the reader thread to notice.
+const READER_GRACE: Duration = Duration::from_secs(1);
 
 /// What closing the peer involves besides closing the stream (reaping a child process,
 /// releasing a device); returns what the peer logged.
@@ -106,13 +109,21 @@ impl Transport for StreamTransport {
     }
 
     /// Stops the reader, closes the writer (end of stream for a child's stdin), runs the
-    /// peer's own close and waits for the reader thread. Closing twice is a no-op.
+    /// peer's own close and waits (up to [`READER_GRACE`]) for the reader thread, so the
+    /// device is free when this returns. Closing twice is a no-op.
     fn close(&mut self) -> String {
         self.stop.store(true, Ordering::Relaxed);
         self.writer = None;
         let log = self.on_close.take().map(|f| f()).unwrap_or_default();
         if let Some(reader) = self.reader.take() {
-            let _ = reader.join();
+            let t0 = Instant::now();
+            while !reader.is_finished() && t0.elapsed() < READER_GRACE {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            // A reader still blocked (a grandchild holding the pipe open) is left detached.
+            if reader.is_finished() {
+                let _ = reader.join();
+            }
         }
         log
     }
