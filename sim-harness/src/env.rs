@@ -444,6 +444,13 @@ impl FetchEnv {
         }
     }
 
+    /// The MuJoCo data, for the renderer: `mjv_updateScene` reads the state and uses the
+    /// data's scratch stack, so it needs `&mut`; it changes no simulation state.
+    #[cfg(feature = "render")]
+    pub(crate) fn mj_data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
     /// Runs `n` raw `mj_step` calls (for benchmarking the Rust layer's overhead).
     pub fn raw_mj_steps(&mut self, n: usize) {
         for _ in 0..n {

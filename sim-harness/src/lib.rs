@@ -10,6 +10,8 @@ pub mod faults;
 pub mod layout;
 pub mod link;
 pub mod parity;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod rollout;
 pub mod scenario;
 pub mod scene;

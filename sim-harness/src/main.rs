@@ -92,6 +92,10 @@ enum Command {
         #[command(flatten)]
         run: RunArgs,
     },
+    /// Render episodes of a policy headlessly to F.gif, F.mp4 (needs ffmpeg) or a directory
+    /// of PNG frames: one frame per control step, with step, behaviour and success.
+    #[cfg(feature = "render")]
+    Render(sim_harness::render::cli::RenderArgs),
 }
 
 /// Options shared by closed-loop commands.
@@ -253,6 +257,8 @@ fn run(cli: Cli) -> Result<ExitCode, RunError> {
     match cli.command {
         cmd @ Command::Parity { .. } => parity_cmd(cmd),
         cmd @ Command::Faults { .. } => faults_cmd(cmd),
+        #[cfg(feature = "render")]
+        Command::Render(args) => Ok(sim_harness::render::cli::run(&args)),
         Command::Replay {
             task,
             object,

@@ -140,6 +140,10 @@ enum Command {
         /// phase logic over the learnt heads), or a head name (`end_to_end`, `approach`, ...).
         #[arg(long, default_value = "auto")]
         sequencing: String,
+        /// Also render a few of the evaluated episodes, failures first, to this `.gif`,
+        /// `.mp4` or new PNG directory.
+        #[arg(long)]
+        render: Option<PathBuf>,
     },
     /// Run the hand-engineered expert and report its success rate.
     Expert {
@@ -277,6 +281,7 @@ fn run(cli: Cli) -> Result<(), String> {
             checkpoint,
             episodes,
             sequencing,
+            render,
         } => {
             let (bytes, blob) = match (blob, checkpoint) {
                 (Some(blob), _) => (
@@ -327,6 +332,30 @@ fn run(cli: Cli) -> Result<(), String> {
             )?;
             let report = trainer::expert_eval::report(common.task, common.object, true, &results);
             print_report(&blob.display().to_string(), &report, common.out.as_deref())?;
+            if let Some(out) = render {
+                let phase = |input: &[f32; 28]| match sequencing {
+                    Sequencing::Expert(expert) => expert.phase(input).head(),
+                    _ => Head::Approach,
+                };
+                let harness_sequencing = match sequencing {
+                    Sequencing::Arbiter => sim_harness::rollout::Sequencing::Arbiter,
+                    Sequencing::Head(head) => sim_harness::rollout::Sequencing::Head(head),
+                    Sequencing::Expert(_) => sim_harness::rollout::Sequencing::Selector(&phase),
+                };
+                let options = sim_harness::render::RenderOptions::default();
+                let rendered = sim_harness::render::render_evaluation(
+                    &scene,
+                    common.task,
+                    &bytes,
+                    harness_sequencing,
+                    &results,
+                    sim_harness::render::EVAL_RENDER_EPISODES,
+                    &out,
+                    &options,
+                )
+                .map_err(|e| e.to_string())?;
+                eprintln!("{}", rendered.summary(&out, &options));
+            }
             Ok(())
         }
         Command::Expert {

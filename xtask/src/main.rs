@@ -2,6 +2,7 @@
 //! test suite and the benchmarks. Uses only std (plus clap) so it builds before anything is
 //! provisioned.
 
+mod render;
 mod setup;
 
 use std::path::{Path, PathBuf};
@@ -142,6 +143,7 @@ fn demo(root: &Path) -> Result<(), String> {
         ],
         root,
     )?;
+    render::demo_gif(&bin("sim-harness"), &int8, &path("episodes.gif"), root);
     footprint(root)?;
     print_summary(&out, started.elapsed().as_secs_f64())
 }

@@ -38,6 +38,7 @@ and add it to LD_LIBRARY_PATH; the Fetch model is still taken from the gymnasium
 
 /// Provisions `.deps/` under `root` and returns its path. A second run does no network work.
 pub fn run(root: &Path) -> Result<PathBuf, String> {
+    crate::render::ensure_offscreen();
     let deps = root.join(".deps");
     let stamp_text = format!("{}\n{}\n", MUJOCO_WHEEL.sha256, FETCH_WHEEL.sha256);
     let stamp = deps.join(STAMP);
