@@ -6,10 +6,8 @@ use std::path::Path;
 use std::process::Command;
 
 use policy_core::Policy;
-use sim_harness::render::encode::{self, FrameSink};
-use sim_harness::render::{
-    RenderOptions, Sequenced, View, frames_per_episode, render_episodes,
-};
+use sim_harness::render::encode;
+use sim_harness::render::{RenderOptions, Sequenced, View, frames_per_episode, render_episodes};
 use sim_harness::rollout::{self, PolicyController, Sequencing};
 use sim_harness::{FetchEnv, InitialConditions, Object, RewardKind, Scene, Task};
 
@@ -48,19 +46,33 @@ fn a_frame_is_not_blank_and_the_block_pixels_move_with_the_block() {
     let a = view.frame(&mut env).expect("frame").to_vec();
     assert_eq!(a.len(), 3 * w * h);
     let distinct: std::collections::HashSet<&[u8]> = a.chunks_exact(3).collect();
-    assert!(distinct.len() > 200, "only {} colours: blank frame", distinct.len());
+    assert!(
+        distinct.len() > 200,
+        "only {} colours: blank frame",
+        distinct.len()
+    );
     let again = view.frame(&mut env).expect("frame").to_vec();
     assert_eq!(a, again, "the same state renders the same frame");
 
     env.reset_to(&conditions(1.40, 0.88)).expect("reset");
     let b = view.frame(&mut env).expect("frame").to_vec();
-    let changed = a.chunks_exact(3).zip(b.chunks_exact(3)).filter(|(p, q)| p != q).count();
+    let changed = a
+        .chunks_exact(3)
+        .zip(b.chunks_exact(3))
+        .filter(|(p, q)| p != q)
+        .count();
     assert!(changed > 0, "moving the block changed no pixel");
-    assert!(changed < w * h / 10, "{changed} pixels changed: more than the block");
+    assert!(
+        changed < w * h / 10,
+        "{changed} pixels changed: more than the block"
+    );
     let at_a = darker_centroid(&a, &b, w).expect("block pixels in the first frame");
     let at_b = darker_centroid(&b, &a, w).expect("block pixels in the second frame");
     let moved = ((at_a.0 - at_b.0).powi(2) + (at_a.1 - at_b.1).powi(2)).sqrt();
-    assert!(moved > 15.0, "block moved 18 cm x 26 cm but its pixels only {moved:.1} px: {at_a:?} {at_b:?}");
+    assert!(
+        moved > 15.0,
+        "block moved 18 cm x 26 cm but its pixels only {moved:.1} px: {at_a:?} {at_b:?}"
+    );
 }
 
 #[test]
@@ -75,9 +87,20 @@ fn a_gif_decodes_with_the_expected_frame_count_and_size() {
     };
     let policy = Policy::from_blob(BLOB).expect("blob");
     let mut controller = Sequenced::new(policy, Sequencing::Arbiter);
-    let report = render_episodes(&scene, Task::Rotated, &[5, 6], &mut controller, &out, &options)
-        .expect("render");
-    let expected: usize = report.episodes.iter().map(|e| frames_per_episode(e.actions.len())).sum();
+    let report = render_episodes(
+        &scene,
+        Task::Rotated,
+        &[5, 6],
+        &mut controller,
+        &out,
+        &options,
+    )
+    .expect("render");
+    let expected: usize = report
+        .episodes
+        .iter()
+        .map(|e| frames_per_episode(e.actions.len()))
+        .sum();
     assert_eq!(report.frames, expected);
 
     let mut decoder = gif::DecodeOptions::new();
@@ -126,14 +149,26 @@ fn rendering_does_not_change_the_rollout() {
     };
     let mut controller = Sequenced::new(policy, Sequencing::Arbiter);
     let out = dir.path().join("r.gif");
-    let report =
-        render_episodes(&scene, Task::Rotated, &seeds, &mut controller, &out, &options).expect("render");
+    let report = render_episodes(
+        &scene,
+        Task::Rotated,
+        &seeds,
+        &mut controller,
+        &out,
+        &options,
+    )
+    .expect("render");
     assert_eq!(report.episodes.len(), seeds.len());
     for ((rendered, (result, actions)), batch) in report.episodes.iter().zip(&plain).zip(&batch) {
         assert_eq!(&rendered.result, result, "seed {}", result.seed);
         assert_eq!(&rendered.result, batch, "seed {}", result.seed);
         assert_eq!(&rendered.actions, actions, "seed {}", result.seed);
-        assert!(rendered.decisions.iter().all(|d| d.behaviour.is_some() && d.probability.is_some()));
+        assert!(
+            rendered
+                .decisions
+                .iter()
+                .all(|d| d.behaviour.is_some() && d.probability.is_some())
+        );
     }
 }
 
@@ -182,12 +217,25 @@ fn missing_egl_is_a_typed_error_and_writes_nothing() {
     let out = dir.path().join("x.gif");
     // glvnd's libEGL finds no vendor library: EGL is there but cannot open a display.
     let output = harness(
-        &["--blob", &blob_path(), "--episodes", "1", "--out", &out.to_string_lossy()],
-        &[("__EGL_VENDOR_LIBRARY_FILENAMES", "/nonexistent/egl-vendor.json")],
+        &[
+            "--blob",
+            &blob_path(),
+            "--episodes",
+            "1",
+            "--out",
+            &out.to_string_lossy(),
+        ],
+        &[(
+            "__EGL_VENDOR_LIBRARY_FILENAMES",
+            "/nonexistent/egl-vendor.json",
+        )],
     );
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("offscreen rendering is unavailable"), "{stderr}");
+    assert!(
+        stderr.contains("offscreen rendering is unavailable"),
+        "{stderr}"
+    );
     assert!(stderr.contains("apt-get install"), "{stderr}");
     assert!(!out.exists());
     assert_eq!(std::fs::read_dir(dir.path()).expect("dir").count(), 0);
@@ -199,11 +247,21 @@ fn mp4_without_ffmpeg_is_a_typed_error_and_writes_nothing() {
     let out = dir.path().join("x.mp4");
     let empty = tempfile::tempdir().expect("empty PATH dir");
     let output = harness(
-        &["--blob", &blob_path(), "--episodes", "1", "--out", &out.to_string_lossy()],
+        &[
+            "--blob",
+            &blob_path(),
+            "--episodes",
+            "1",
+            "--out",
+            &out.to_string_lossy(),
+        ],
         &[("PATH", &empty.path().to_string_lossy())],
     );
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("needs an `ffmpeg` binary on PATH"), "{stderr}");
+    assert!(
+        stderr.contains("needs an `ffmpeg` binary on PATH"),
+        "{stderr}"
+    );
     assert_eq!(std::fs::read_dir(dir.path()).expect("dir").count(), 0);
 }

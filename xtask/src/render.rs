@@ -21,7 +21,10 @@ pub fn ensure_offscreen() {
         return;
     };
     if missing.is_empty() {
-        println!("xtask: setup: offscreen rendering packages present ({})", PACKAGES.join(" "));
+        println!(
+            "xtask: setup: offscreen rendering packages present ({})",
+            PACKAGES.join(" ")
+        );
         return;
     }
     let install = format!(
@@ -29,7 +32,10 @@ pub fn ensure_offscreen() {
         missing.join(" ")
     );
     if is_root() {
-        println!("xtask: setup: installing {} for offscreen rendering", missing.join(" "));
+        println!(
+            "xtask: setup: installing {} for offscreen rendering",
+            missing.join(" ")
+        );
         let ok = Command::new("sh")
             .args(["-c", &install])
             .env("DEBIAN_FRONTEND", "noninteractive")
@@ -77,8 +83,19 @@ fn is_root() -> bool {
 /// here) is reported and the demo goes on.
 pub fn demo_gif(harness: &Path, blob: &str, out: &str, root: &Path) {
     let args = [
-        "render", "--blob", blob, "--episodes", "3", "--seed", "7", "--width", "480", "--height",
-        "360", "--out", out,
+        "render",
+        "--blob",
+        blob,
+        "--episodes",
+        "3",
+        "--seed",
+        "7",
+        "--width",
+        "480",
+        "--height",
+        "360",
+        "--out",
+        out,
     ];
     println!("xtask: {} {}", harness.display(), args.join(" "));
     let ok = Command::new(harness)
@@ -87,6 +104,8 @@ pub fn demo_gif(harness: &Path, blob: &str, out: &str, root: &Path) {
         .status()
         .is_ok_and(|s| s.success());
     if !ok {
-        println!("xtask: demo: warning: rendering failed (see above); the demo goes on without {out}");
+        println!(
+            "xtask: demo: warning: rendering failed (see above); the demo goes on without {out}"
+        );
     }
 }

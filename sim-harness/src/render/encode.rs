@@ -44,6 +44,9 @@ pub trait FrameSink {
     /// # Errors
     /// An encoder or I/O failure, naming the output path.
     fn finish(self: Box<Self>) -> Result<(), RenderError>;
+    /// A hint before the first frame: frames whose colours the output should represent
+    /// well (the GIF learns its palette from them). Ignored by true-colour outputs.
+    fn learn_palette(&mut self, _frames: &[&[u8]]) {}
 }
 
 /// Opens the sink for `path`'s format; checks up front what can be checked (an `ffmpeg`
@@ -94,7 +97,9 @@ pub struct GifSink {
 impl GifSink {
     fn new(path: &Path, width: usize, height: usize) -> Result<GifSink, RenderError> {
         if width > usize::from(u16::MAX) || height > usize::from(u16::MAX) {
-            return Err(RenderError::Invalid(format!("{width}x{height} is too large for a GIF")));
+            return Err(RenderError::Invalid(format!(
+                "{width}x{height} is too large for a GIF"
+            )));
         }
         Ok(GifSink {
             path: path.to_path_buf(),
@@ -114,9 +119,13 @@ impl GifSink {
         }
     }
 
-    /// Learns the palette from `rgb` and opens the encoder.
-    fn start(&mut self, rgb: &[u8]) -> Result<(), RenderError> {
-        let rgba: Vec<u8> = rgb.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+    /// Learns the palette from `frames` and opens the encoder.
+    fn start(&mut self, frames: &[&[u8]]) -> Result<(), RenderError> {
+        let rgba: Vec<u8> = frames
+            .iter()
+            .flat_map(|f| f.chunks_exact(3))
+            .flat_map(|p| [p[0], p[1], p[2], 255])
+            .collect();
         let quant = color_quant::NeuQuant::new(10, SCENE_COLOURS, &rgba);
         let mut palette = quant.color_map_rgb();
         palette.resize(3 * SCENE_COLOURS, 0);
@@ -128,7 +137,8 @@ impl GifSink {
             .map(|i| nearest(&palette[..3 * (256 - 1)], lut_colour(i)))
             .collect();
         let (w, h) = (self.width as u16, self.height as u16);
-        let mut encoder = gif::Encoder::new(Vec::new(), w, h, &palette).map_err(|e| self.gif_err(e))?;
+        let mut encoder =
+            gif::Encoder::new(Vec::new(), w, h, &palette).map_err(|e| self.gif_err(e))?;
         encoder
             .set_repeat(gif::Repeat::Infinite)
             .map_err(|e| self.gif_err(e))?;
@@ -163,9 +173,16 @@ fn nearest(palette: &[u8], c: [u8; 3]) -> u8 {
 }
 
 impl FrameSink for GifSink {
+    fn learn_palette(&mut self, frames: &[&[u8]]) {
+        if self.encoder.is_none() {
+            // An error here recurs, and is reported, at the first push.
+            let _ = self.start(frames);
+        }
+    }
+
     fn push(&mut self, rgb: &[u8]) -> Result<(), RenderError> {
         if self.encoder.is_none() {
-            self.start(rgb)?;
+            self.start(&[rgb])?;
         }
         for (dst, p) in self.indices.iter_mut().zip(rgb.chunks_exact(3)) {
             *dst = self.lut[lut_index(p)];
@@ -215,7 +232,13 @@ fn delta_frame<'a>(previous: &[u8], current: &[u8], width: usize, height: usize)
             continue;
         }
         let first = a.iter().zip(b).position(|(p, q)| p != q).unwrap_or(0);
-        let last = width - 1 - a.iter().rev().zip(b.iter().rev()).position(|(p, q)| p != q).unwrap_or(0);
+        let last = width
+            - 1
+            - a.iter()
+                .rev()
+                .zip(b.iter().rev())
+                .position(|(p, q)| p != q)
+                .unwrap_or(0);
         (x0, x1, y0, y1) = (x0.min(first), x1.max(last), y0.min(y), y);
     }
     if x0 > x1 {
@@ -225,7 +248,11 @@ fn delta_frame<'a>(previous: &[u8], current: &[u8], width: usize, height: usize)
     for y in y0..=y1 {
         for x in x0..=x1 {
             let i = y * width + x;
-            buffer.push(if previous[i] == current[i] { TRANSPARENT } else { current[i] });
+            buffer.push(if previous[i] == current[i] {
+                TRANSPARENT
+            } else {
+                current[i]
+            });
         }
     }
     gif::Frame {
@@ -259,9 +286,9 @@ impl PngDirSink {
         } else if path.exists() {
             return Err(RenderError::OutputExists(path.to_path_buf()));
         }
-        let name = path
-            .file_name()
-            .ok_or_else(|| RenderError::Invalid(format!("{} names no directory", path.display())))?;
+        let name = path.file_name().ok_or_else(|| {
+            RenderError::Invalid(format!("{} names no directory", path.display()))
+        })?;
         let partial = path.with_file_name(format!(
             ".{}.partial-{}",
             name.to_string_lossy(),
@@ -347,7 +374,12 @@ impl Mp4Sink {
             .args(["-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24"])
             .args(["-video_size", &format!("{width}x{height}")])
             .args(["-framerate", &FPS.to_string(), "-i", "-"])
-            .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
+            .args([
+                "-vf",
+                "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                "-pix_fmt",
+                "yuv420p",
+            ])
             .args(["-movflags", "frag_keyframe+empty_moov", "-f", "mp4", "-"])
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())

@@ -155,78 +155,102 @@ pub fn render_episodes<N: Narrated + ?Sized>(
     if seeds.is_empty() {
         return Err(RenderError::Invalid("no episodes to render".into()));
     }
-    let mut view = View::new(scene, options.width, options.height)?;
-    let mut sink = encode::open(out, options.width, options.height)?;
+    let view = View::new(scene, options.width, options.height)?;
+    let sink = encode::open(out, options.width, options.height)?;
     let mut env = FetchEnv::new(scene, task, RewardKind::Sparse)?;
     let episodes = seeds
         .iter()
         .map(|&seed| record::record_episode(&mut env, controller, seed))
         .collect::<Result<Vec<_>, _>>()?;
-    let mut report = RenderReport {
-        episodes: Vec::new(),
+    let mut film = Film {
+        view,
+        sink,
+        options,
+        frame: vec![0u8; 3 * options.width * options.height],
         frames: 0,
         render_s: 0.0,
         encode_s: 0.0,
     };
-    let mut frame = vec![0u8; 3 * options.width * options.height];
     for (i, episode) in episodes.iter().enumerate() {
-        let mut push = |rgb: &[u8], report: &mut RenderReport| {
-            let t = Instant::now();
-            sink.push(rgb)?;
-            report.encode_s += t.elapsed().as_secs_f64();
-            report.frames += 1;
-            Ok::<(), RenderError>(())
-        };
+        film.episode(&mut env, (i, episodes.len()), episode)?;
+    }
+    let t = Instant::now();
+    film.sink.finish()?;
+    Ok(RenderReport {
+        episodes,
+        frames: film.frames,
+        render_s: film.render_s,
+        encode_s: film.encode_s + t.elapsed().as_secs_f64(),
+    })
+}
+
+/// The renderer, the sink and the frame being drawn, with their timings.
+struct Film<'o> {
+    view: View,
+    sink: Box<dyn encode::FrameSink>,
+    options: &'o RenderOptions,
+    frame: Vec<u8>,
+    frames: usize,
+    render_s: f64,
+    encode_s: f64,
+}
+
+impl Film<'_> {
+    fn canvas<'f>(&self, rgb: &'f mut [u8]) -> Canvas<'f> {
+        Canvas {
+            rgb,
+            width: self.options.width,
+            height: self.options.height,
+        }
+    }
+
+    /// Encodes `rgb` `times` times.
+    fn push(&mut self, rgb: &[u8], times: usize) -> Result<(), RenderError> {
+        let t = Instant::now();
+        for _ in 0..times {
+            self.sink.push(rgb)?;
+        }
+        self.encode_s += t.elapsed().as_secs_f64();
+        self.frames += times;
+        Ok(())
+    }
+
+    /// Replays `episode` (number `i.0` of `i.1`): title card, one frame per state, verdict.
+    fn episode(
+        &mut self,
+        env: &mut FetchEnv,
+        (i, n): (usize, usize),
+        episode: &RecordedEpisode,
+    ) -> Result<(), RenderError> {
         let steps = episode.actions.len();
-        let success = record::replay_episode(&mut env, episode, |env, k, observation| {
+        let success = record::replay_episode(env, episode, |env, k, observation| {
             let t = Instant::now();
-            frame.copy_from_slice(view.frame(env)?);
-            report.render_s += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let mut canvas = Canvas {
-                rgb: &mut frame,
-                width: options.width,
-                height: options.height,
-            };
+            let mut frame = std::mem::take(&mut self.frame);
+            frame.copy_from_slice(self.view.frame(env)?);
+            self.render_s += t.elapsed().as_secs_f64();
             if k == 0 {
-                let mut card = canvas.rgb.to_vec();
-                let lines = title_lines(i, episodes.len(), episode, &options.title);
-                overlay::title_card(
-                    &mut Canvas {
-                        rgb: &mut card,
-                        width: options.width,
-                        height: options.height,
-                    },
-                    &lines,
-                );
-                report.encode_s += t.elapsed().as_secs_f64();
-                for _ in 0..TITLE_FRAMES {
-                    push(&card, &mut report)?;
+                let mut card = frame.clone();
+                let lines = title_lines(i, n, episode, &self.options.title);
+                overlay::title_card(&mut self.canvas(&mut card), &lines);
+                if i == 0 {
+                    self.sink.learn_palette(&[&frame, &card]);
                 }
+                self.push(&card, TITLE_FRAMES)?;
             }
             let decision = episode.decisions.get(k.min(steps.saturating_sub(1)));
             let status = Status {
-                episode: (i + 1, episodes.len()),
+                episode: (i + 1, n),
                 step: (k, MAX_EPISODE_STEPS),
                 behaviour: decision.and_then(|d| d.behaviour.map(|b| (b, d.probability))),
                 success: observation.goal_distance() < crate::env::DISTANCE_THRESHOLD,
             };
-            overlay::status_bar(&mut canvas, &status);
-            report.encode_s += t.elapsed().as_secs_f64();
-            push(&frame, &mut report)?;
+            overlay::status_bar(&mut self.canvas(&mut frame), &status);
+            self.push(&frame, 1)?;
             if k == steps {
-                let t = Instant::now();
-                let mut canvas = Canvas {
-                    rgb: &mut frame,
-                    width: options.width,
-                    height: options.height,
-                };
-                overlay::verdict(&mut canvas, episode.result.success);
-                report.encode_s += t.elapsed().as_secs_f64();
-                for _ in 0..VERDICT_FRAMES {
-                    push(&frame, &mut report)?;
-                }
+                overlay::verdict(&mut self.canvas(&mut frame), episode.result.success);
+                self.push(&frame, VERDICT_FRAMES)?;
             }
+            self.frame = frame;
             Ok(())
         })?;
         if success != episode.result.success {
@@ -235,12 +259,8 @@ pub fn render_episodes<N: Narrated + ?Sized>(
                 step: steps,
             });
         }
+        Ok(())
     }
-    let t = Instant::now();
-    sink.finish()?;
-    report.encode_s += t.elapsed().as_secs_f64();
-    report.episodes = episodes;
-    Ok(report)
 }
 
 fn title_lines(i: usize, n: usize, episode: &RecordedEpisode, title: &str) -> Vec<String> {

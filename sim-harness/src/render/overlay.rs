@@ -30,10 +30,9 @@ impl Canvas<'_> {
         for row in y.min(y1)..y1 {
             for col in x.min(x1)..x1 {
                 let p = 3 * (row * self.width + col);
-                for k in 0..3 {
-                    let old = u16::from(self.rgb[p + k]);
-                    let new = u16::from(colour[k]);
-                    self.rgb[p + k] = ((new * alpha + old * (255 - alpha)) / 255) as u8;
+                for (dst, &c) in self.rgb[p..p + 3].iter_mut().zip(&colour) {
+                    let (old, new) = (u16::from(*dst), u16::from(c));
+                    *dst = ((new * alpha + old * (255 - alpha)) / 255) as u8;
                 }
             }
         }
@@ -95,7 +94,7 @@ pub fn status_bar(canvas: &mut Canvas, status: &Status) {
     let width = canvas.width;
     canvas.fill(0, 0, width, h, BAR, 200);
     let left = format!(
-        "EP {}/{}  STEP {:02}/{}",
+        "EP {}/{} STEP {:02}/{}",
         status.episode.0, status.episode.1, status.step.0, status.step.1
     );
     canvas.text(2 * s, 2 * s, s, &left, WHITE);
@@ -104,7 +103,7 @@ pub fn status_bar(canvas: &mut Canvas, status: &Status) {
         Some((name, None)) => name.to_string(),
         None => "-".to_string(),
     };
-    let x = 2 * s + (text_width(&left) + 2 * (GLYPH_W + 1)) * s;
+    let x = 2 * s + (text_width(&left) + GLYPH_W + 1) * s;
     canvas.text(x, 2 * s, s, &behaviour, AMBER);
     if status.success {
         let w = text_width("SUCCESS") * s;
@@ -125,7 +124,14 @@ pub fn verdict(canvas: &mut Canvas, success: bool) {
     let y = canvas.height.saturating_sub((GLYPH_H + 6) * big);
     let w = text_width(word) * big;
     let x = canvas.width.saturating_sub(w) / 2;
-    canvas.fill(x.saturating_sub(big), y.saturating_sub(big), w + big, (GLYPH_H + 2) * big, BAR, 200);
+    canvas.fill(
+        x.saturating_sub(big),
+        y.saturating_sub(big),
+        w + big,
+        (GLYPH_H + 2) * big,
+        BAR,
+        200,
+    );
     canvas.text_centred(y, big, word, colour);
 }
 
@@ -139,6 +145,11 @@ pub fn title_card(canvas: &mut Canvas, lines: &[String]) {
     for (i, line) in lines.iter().enumerate() {
         let wanted = if i == 0 { 3 * s } else { 2 * s };
         let scale = wanted.min(w / (text_width(line) + 2)).max(1);
-        canvas.text_centred(top + i * line_h, scale, line, if i == 0 { AMBER } else { WHITE });
+        canvas.text_centred(
+            top + i * line_h,
+            scale,
+            line,
+            if i == 0 { AMBER } else { WHITE },
+        );
     }
 }

@@ -5,7 +5,7 @@
 use std::sync::OnceLock;
 
 use mujoco_rs::prelude::*;
-use mujoco_rs::renderer::MjRenderer;
+use mujoco_rs::renderer::{MjRenderer, RendererError};
 
 use super::RenderError;
 use crate::env::{FetchEnv, RewardKind, Task};
@@ -51,7 +51,7 @@ impl View {
     /// [`RenderError::Gl`] when MuJoCo's renderer reports a failure.
     pub fn frame(&mut self, env: &mut FetchEnv) -> Result<&[u8], RenderError> {
         let goal = env.goal();
-        let gl = |e: mujoco_rs::renderer::RendererError| RenderError::Gl(format!("{e}: {e:?}"));
+        let gl = |e: RendererError| RenderError::Gl(describe(&e));
         self.renderer.sync_data(env.mj_data_mut()).map_err(gl)?;
         let user = self.renderer.user_scene_mut();
         user.clear_geom();
@@ -75,6 +75,14 @@ impl View {
     }
 }
 
+/// A renderer error with its cause (glutin's errors name what EGL lacked).
+fn describe(e: &RendererError) -> String {
+    match std::error::Error::source(e) {
+        Some(cause) => format!("{e}: {cause}"),
+        None => e.to_string(),
+    }
+}
+
 fn check_size(width: usize, height: usize) -> Result<(), RenderError> {
     if width == 0 || height == 0 || width > MAX_WIDTH || height > MAX_HEIGHT {
         return Err(RenderError::Invalid(format!(
@@ -92,15 +100,22 @@ fn open(scene: &Scene, width: usize, height: usize) -> Result<View, RenderError>
     camera.distance = CAMERA_DISTANCE;
     camera.azimuth = CAMERA_AZIMUTH_DEG;
     camera.elevation = CAMERA_ELEVATION_DEG;
-    let mut options = MjvOption::default();
-    // Sites are markers of the upstream model (a fixed target, the block's centre); the
-    // goal is drawn by `frame` instead.
-    options.sitegroup = [0; 6];
-    // Only the geometry, textured: no joint, constraint, contact or light decorations.
-    options.flags = [0; 31];
-    for flag in [MjtVisFlag::mjVIS_TEXTURE, MjtVisFlag::mjVIS_STATIC, MjtVisFlag::mjVIS_SKIN] {
-        options.flags[flag as usize] = 1;
+    // Only the geometry, textured: no site markers (the upstream model's fixed target and
+    // the block's centre; `frame` draws the goal instead), and no joint, constraint,
+    // contact or light decorations.
+    let mut flags = [0; 31];
+    for flag in [
+        MjtVisFlag::mjVIS_TEXTURE,
+        MjtVisFlag::mjVIS_STATIC,
+        MjtVisFlag::mjVIS_SKIN,
+    ] {
+        flags[flag as usize] = 1;
     }
+    let options = MjvOption {
+        sitegroup: [0; 6],
+        flags,
+        ..MjvOption::default()
+    };
     let renderer = MjRenderer::builder()
         .width(width as u32)
         .height(height as u32)
@@ -108,7 +123,7 @@ fn open(scene: &Scene, width: usize, height: usize) -> Result<View, RenderError>
         .camera(camera)
         .opts(options)
         .build(model)
-        .map_err(|e| RenderError::Unavailable(format!("{e}: {e:?}")))?;
+        .map_err(|e| RenderError::Unavailable(describe(&e)))?;
     Ok(View {
         renderer,
         width,
@@ -175,7 +190,10 @@ fn probe_in_child(scene: &Scene) -> Result<(), String> {
     if libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0 {
         Ok(())
     } else if libc::WIFSIGNALED(status) {
-        Err(format!("the probe was killed by signal {}: {said}", libc::WTERMSIG(status)))
+        Err(format!(
+            "the probe was killed by signal {}: {said}",
+            libc::WTERMSIG(status)
+        ))
     } else {
         Err(if said.is_empty() {
             format!("the probe exited with status {}", libc::WEXITSTATUS(status))
@@ -198,8 +216,12 @@ fn read_all(fd: i32) -> String {
 
 /// What the probe child does: a small renderer and one frame that is not uniform.
 fn render_one(scene: &Scene) -> Result<(), String> {
-    let mut view = open(scene, 64, 48).map_err(|e| e.to_string())?;
-    let mut env = FetchEnv::new(scene, Task::Rotated, RewardKind::Sparse).map_err(|e| e.to_string())?;
+    let mut view = open(scene, 64, 48).map_err(|e| match e {
+        RenderError::Unavailable(reason) => reason,
+        other => other.to_string(),
+    })?;
+    let mut env =
+        FetchEnv::new(scene, Task::Rotated, RewardKind::Sparse).map_err(|e| e.to_string())?;
     env.reset_seeded(0);
     let rgb = view.frame(&mut env).map_err(|e| e.to_string())?;
     if rgb.chunks_exact(3).all(|p| p == &rgb[..3]) {
