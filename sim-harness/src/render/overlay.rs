@@ -59,13 +59,13 @@ impl Canvas<'_> {
         self.text(self.width.saturating_sub(w) / 2, y, scale, text, colour);
     }
 
-    /// A frame of `thickness` pixels around the image.
-    pub fn border(&mut self, thickness: usize, colour: [u8; 3]) {
+    /// A frame of `thickness` pixels around the image below row `top`.
+    pub fn border(&mut self, top: usize, thickness: usize, colour: [u8; 3]) {
         let (w, h) = (self.width, self.height);
-        self.fill(0, 0, w, thickness, colour, 255);
+        self.fill(0, top, w, thickness, colour, 255);
         self.fill(0, h.saturating_sub(thickness), w, thickness, colour, 255);
-        self.fill(0, 0, thickness, h, colour, 255);
-        self.fill(w.saturating_sub(thickness), 0, thickness, h, colour, 255);
+        self.fill(0, top, thickness, h, colour, 255);
+        self.fill(w.saturating_sub(thickness), top, thickness, h, colour, 255);
     }
 }
 
@@ -111,7 +111,8 @@ pub fn status_bar(canvas: &mut Canvas, status: &Status) {
     }
 }
 
-/// The verdict held over an episode's last frame: a coloured border and a large word.
+/// The verdict held over an episode's last frame: a coloured border (below the status
+/// bar) and a large word.
 pub fn verdict(canvas: &mut Canvas, success: bool) {
     let s = canvas.scale();
     let (colour, word) = if success {
@@ -119,7 +120,8 @@ pub fn verdict(canvas: &mut Canvas, success: bool) {
     } else {
         (RED, "FAILED")
     };
-    canvas.border(3 * s, colour);
+    let top = bar_height(canvas);
+    canvas.border(top, 3 * s, colour);
     let big = (3 * s).min(canvas.width / (text_width(word) + 2)).max(1);
     let y = canvas.height.saturating_sub((GLYPH_H + 6) * big);
     let w = text_width(word) * big;
