@@ -15,6 +15,8 @@ pub mod link;
 pub mod linked;
 pub mod parity;
 pub mod qemu;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod rollout;
 pub mod scenario;
 pub mod scene;

@@ -46,6 +46,10 @@ enum Command {
     /// Sweep fault levels (noise, dropped frames, corrupted bytes, added latency); writes
     /// faults.csv, faults.json and faults.svg under --out.
     Faults(FaultsArgs),
+    /// Render episodes of a policy headlessly to F.gif, F.mp4 (needs ffmpeg) or a directory
+    /// of PNG frames: one frame per control step, with step, behaviour and success.
+    #[cfg(feature = "render")]
+    Render(sim_harness::render::cli::RenderArgs),
 }
 
 #[derive(Args)]
@@ -223,6 +227,8 @@ fn run(cli: Cli) -> Result<ExitCode, RunError> {
     match cli.command {
         Command::Parity(args) => parity_cmd(args),
         Command::Faults(args) => faults_cmd(args),
+        #[cfg(feature = "render")]
+        Command::Render(args) => Ok(sim_harness::render::cli::run(&args)),
         Command::Replay {
             task,
             object,

@@ -4,6 +4,7 @@
 
 mod embedded;
 mod embedded_report;
+mod render;
 mod setup;
 
 use std::path::{Path, PathBuf};
@@ -171,6 +172,7 @@ fn demo(root: &Path) -> Result<(), String> {
         ],
         root,
     )?;
+    render::demo_gif(&bin("sim-harness"), &int8, &path("episodes.gif"), root);
     footprint(root)?;
     embedded_report::run(root, &["mps2-an386".to_string()])?;
     print_summary(&out, started.elapsed().as_secs_f64())
