@@ -30,7 +30,8 @@ pub struct EvalReport {
     pub success_rate: f64,
     pub ci95: [f64; 2],
     pub sim_faults: usize,
-    /// Simulator seconds, summed over threads.
+    /// Simulator seconds, summed over threads (a timing, not reported).
+    #[serde(skip)]
     pub env_time_s: f64,
 }
 

@@ -4,8 +4,8 @@ use serde::Serialize;
 use sim_harness::rollout::{self, EpisodeResult};
 use sim_harness::{Object, Scene, SimError, Task};
 
+use crate::evaluate::EvalReport;
 use crate::expert::{Expert, ExpertConfig};
-use crate::stats::wilson95;
 use sim_harness::seeds::episode_seed;
 
 /// Number of bins of block misalignment reported.
@@ -16,11 +16,12 @@ pub const YAW_BINS: usize = 6;
 pub struct ExpertReport {
     pub task: String,
     pub object: String,
+    /// Whether the expert turned the gripper to the block's yaw.
     pub yaw_alignment: bool,
-    pub episodes: usize,
-    pub success_rate: f64,
-    pub ci95: [f64; 2],
-    pub sim_faults: usize,
+    /// Episodes, success at the final step, its Wilson 95 % interval, simulator faults.
+    #[serde(flatten)]
+    pub outcome: EvalReport,
+    /// Mean first step at which a successful episode reached the goal.
     pub mean_steps_to_success: Option<f64>,
     /// Success by the block's initial misalignment with the gripper, folded by the block's
     /// symmetry into [0, period/2] degrees.
@@ -35,6 +36,9 @@ pub struct YawBin {
 }
 
 /// Runs the composed expert on `episodes` episodes seeded from `seed`.
+///
+/// # Errors
+/// A simulator error (missing assets, a worker panic).
 pub fn evaluate_expert(
     task: Task,
     object: Object,
@@ -65,8 +69,6 @@ pub fn report(
     align_yaw: bool,
     results: &[EpisodeResult],
 ) -> ExpertReport {
-    let n = results.len();
-    let successes = results.iter().filter(|r| r.success).count();
     let steps: Vec<f64> = results
         .iter()
         .filter(|r| r.success)
@@ -87,14 +89,7 @@ pub fn report(
         task: task.name().into(),
         object: object.name().into(),
         yaw_alignment: align_yaw,
-        episodes: n,
-        success_rate: if n == 0 {
-            0.0
-        } else {
-            successes as f64 / n as f64
-        },
-        ci95: wilson95(successes, n),
-        sim_faults: results.iter().filter(|r| r.sim_fault).count(),
+        outcome: EvalReport::from_results(results),
         mean_steps_to_success: (!steps.is_empty())
             .then(|| steps.iter().sum::<f64>() / steps.len() as f64),
         by_yaw_bin: bins

@@ -8,6 +8,7 @@ pub mod error;
 pub mod evaluate;
 pub mod expert;
 pub mod expert_eval;
+pub mod hooks;
 pub mod model;
 pub mod optim;
 pub mod plot;

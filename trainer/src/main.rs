@@ -205,11 +205,11 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
 fn print_report(label: &str, report: &ExpertReport, out: Option<&std::path::Path>) -> Result<()> {
     println!(
         "{label}: {:.1} % success over {} episodes (95 % CI {:.1}–{:.1} %), {} sim faults",
-        100.0 * report.success_rate,
-        report.episodes,
-        100.0 * report.ci95[0],
-        100.0 * report.ci95[1],
-        report.sim_faults
+        100.0 * report.outcome.success_rate,
+        report.outcome.episodes,
+        100.0 * report.outcome.ci95[0],
+        100.0 * report.outcome.ci95[1],
+        report.outcome.sim_faults
     );
     for bin in &report.by_yaw_bin {
         println!(
@@ -226,6 +226,123 @@ fn print_report(label: &str, report: &ExpertReport, out: Option<&std::path::Path
     Ok(())
 }
 
+/// `trainer compare`: the five strategies on seeds `1..=seeds`; prints compare.md.
+fn compare_run(
+    common: Common,
+    seeds: u64,
+    stage_budget: usize,
+    (eval_every, periodic_eval_episodes, eval_episodes): (usize, usize, usize),
+    run_dir: PathBuf,
+) -> Result<()> {
+    let bc = BcConfig {
+        stage_budget,
+        ..BcConfig::default()
+    };
+    let config = trainer::compare::CompareConfig {
+        task: common.task,
+        object: common.object,
+        seeds,
+        bc,
+        eval_every,
+        eval_episodes: periodic_eval_episodes,
+        final_episodes: eval_episodes,
+        threads: threads(common.threads),
+    };
+    let rows = trainer::compare::compare(&config, &run_dir)?;
+    let md = run_dir.join("compare.md");
+    let table = std::fs::read_to_string(&md).map_err(TrainError::io(&md))?;
+    println!("{table}");
+    eprintln!(
+        "{} runs; compare.csv, compare.md and plots/compare.svg in {}",
+        rows.len(),
+        run_dir.display()
+    );
+    Ok(())
+}
+
+/// The bytes of the blob to evaluate (a checkpoint is encoded as f32) and its name.
+fn blob_bytes(blob: Option<PathBuf>, checkpoint: Option<PathBuf>) -> Result<(Vec<u8>, PathBuf)> {
+    match (blob, checkpoint) {
+        (Some(blob), _) => Ok((std::fs::read(&blob).map_err(TrainError::io(&blob))?, blob)),
+        (None, Some(weights)) => {
+            let meta = weights.with_extension("json");
+            let checkpoint = export::Checkpoint::load(&weights, &meta)?;
+            Ok((
+                export::encode(&checkpoint, export::Precision::F32)?,
+                weights,
+            ))
+        }
+        (None, None) => Err(TrainError::Usage("give --blob or --checkpoint".into())),
+    }
+}
+
+/// `trainer eval`: a blob (or checkpoint) on evaluation seeds, sequenced as asked.
+fn eval_run(
+    common: Common,
+    (blob, checkpoint): (Option<PathBuf>, Option<PathBuf>),
+    episodes: usize,
+    sequencing: &str,
+) -> Result<()> {
+    use policy_core::arch::{Head, ModelKind};
+    use trainer::evaluate::Sequencing;
+    let (bytes, blob) = blob_bytes(blob, checkpoint)?;
+    let policy = policy_core::Policy::from_blob(&bytes).map_err(|e| TrainError::Blob {
+        what: blob.display().to_string(),
+        problem: format!("{e:?}"),
+    })?;
+    let scene = sim_harness::Scene::load(common.object)?;
+    let expert = trainer::expert::Expert::new(
+        common.object,
+        scene.initial().height_offset,
+        trainer::expert::ExpertConfig::default(),
+    );
+    let sequencing = match sequencing {
+        "auto" => match policy.kind() {
+            ModelKind::Deployed => Sequencing::Arbiter,
+            ModelKind::EndToEnd => Sequencing::Head(Head::EndToEnd),
+            ModelKind::Behaviours => Sequencing::Expert(expert),
+        },
+        "arbiter" => Sequencing::Arbiter,
+        "expert" => Sequencing::Expert(expert),
+        name => Sequencing::Head(Head::from_name(name).ok_or_else(|| {
+            TrainError::Usage(format!(
+                "unknown sequencing `{name}` (auto, arbiter, expert, or a head name)"
+            ))
+        })?),
+    };
+    let results = trainer::evaluate::Evaluation {
+        scene: &scene,
+        task: common.task,
+        sequencing,
+        seed: common.seed,
+        episodes,
+        offset: 0,
+        threads: threads(common.threads),
+    }
+    .results(&bytes)?;
+    let report = trainer::expert_eval::report(common.task, common.object, true, &results);
+    print_report(&blob.display().to_string(), &report, common.out.as_deref())
+}
+
+/// `trainer expert`: the hand-engineered expert's success.
+fn expert_run(common: Common, episodes: usize, no_yaw: bool) -> Result<()> {
+    let report = evaluate_expert(
+        common.task,
+        common.object,
+        episodes,
+        common.seed,
+        threads(common.threads),
+        !no_yaw,
+    )?;
+    let label = format!(
+        "expert on {}/{} (yaw alignment {})",
+        report.task,
+        report.object,
+        if report.yaw_alignment { "on" } else { "off" }
+    );
+    print_report(&label, &report, common.out.as_deref())
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::All(train) => train_run(train, true, None),
@@ -239,113 +356,25 @@ fn run(cli: Cli) -> Result<()> {
             periodic_eval_episodes,
             eval_episodes,
             run_dir,
-        } => {
-            let bc = BcConfig {
-                stage_budget,
-                ..BcConfig::default()
-            };
-            let config = trainer::compare::CompareConfig {
-                task: common.task,
-                object: common.object,
-                seeds,
-                bc,
-                eval_every,
-                eval_episodes: periodic_eval_episodes,
-                final_episodes: eval_episodes,
-                threads: threads(common.threads),
-            };
-            let rows = trainer::compare::compare(&config, &run_dir)?;
-            let md = run_dir.join("compare.md");
-            let table = std::fs::read_to_string(&md).map_err(TrainError::io(&md))?;
-            println!("{table}");
-            eprintln!(
-                "{} runs; compare.csv, compare.md and plots/compare.svg in {}",
-                rows.len(),
-                run_dir.display()
-            );
-            Ok(())
-        }
+        } => compare_run(
+            common,
+            seeds,
+            stage_budget,
+            (eval_every, periodic_eval_episodes, eval_episodes),
+            run_dir,
+        ),
         Command::Eval {
             common,
             blob,
             checkpoint,
             episodes,
             sequencing,
-        } => {
-            let (bytes, blob) = match (blob, checkpoint) {
-                (Some(blob), _) => (std::fs::read(&blob).map_err(TrainError::io(&blob))?, blob),
-                (None, Some(weights)) => {
-                    let meta = weights.with_extension("json");
-                    let checkpoint = export::Checkpoint::load(&weights, &meta)?;
-                    let bytes = export::encode(&checkpoint, export::Precision::F32)?;
-                    (bytes, weights)
-                }
-                (None, None) => {
-                    return Err(TrainError::Usage("give --blob or --checkpoint".into()));
-                }
-            };
-            let policy = policy_core::Policy::from_blob(&bytes).map_err(|e| TrainError::Blob {
-                what: blob.display().to_string(),
-                problem: format!("{e:?}"),
-            })?;
-            let scene = sim_harness::Scene::load(common.object)?;
-            let expert = trainer::expert::Expert::new(
-                common.object,
-                scene.initial().height_offset,
-                trainer::expert::ExpertConfig::default(),
-            );
-            use policy_core::arch::{Head, ModelKind};
-            use trainer::evaluate::Sequencing;
-            let sequencing = match sequencing.as_str() {
-                "auto" => match policy.kind() {
-                    ModelKind::Deployed => Sequencing::Arbiter,
-                    ModelKind::EndToEnd => Sequencing::Head(Head::EndToEnd),
-                    ModelKind::Behaviours => Sequencing::Expert(expert),
-                },
-                "arbiter" => Sequencing::Arbiter,
-                "expert" => Sequencing::Expert(expert),
-                name => Sequencing::Head(Head::from_name(name).ok_or_else(|| {
-                    TrainError::Usage(format!(
-                        "unknown sequencing `{name}` (auto, arbiter, expert, or a head name)"
-                    ))
-                })?),
-            };
-            let results = trainer::evaluate::Evaluation {
-                scene: &scene,
-                task: common.task,
-                sequencing,
-                seed: common.seed,
-                episodes,
-                offset: 0,
-                threads: threads(common.threads),
-            }
-            .results(&bytes)?;
-            let report = trainer::expert_eval::report(common.task, common.object, true, &results);
-            print_report(&blob.display().to_string(), &report, common.out.as_deref())?;
-            Ok(())
-        }
+        } => eval_run(common, (blob, checkpoint), episodes, &sequencing),
         Command::Expert {
             common,
             episodes,
             no_yaw,
-        } => {
-            let report = evaluate_expert(
-                common.task,
-                common.object,
-                episodes,
-                common.seed,
-                threads(common.threads),
-                !no_yaw,
-            )?;
-            let label = format!(
-                "expert on {}/{} (yaw alignment {})",
-                report.task,
-                report.object,
-                if report.yaw_alignment { "on" } else { "off" }
-            );
-            print_report(&label, &report, common.out.as_deref())?;
-            Ok(())
-        }
+        } => expert_run(common, episodes, no_yaw),
     }
 }
 

@@ -50,6 +50,9 @@ fn init_tensor(spec: &arch::TensorSpec, rng: &mut ChaCha8Rng) -> Result<Tensor> 
 
 impl Model {
     /// A freshly initialised model with the given observation normaliser.
+    ///
+    /// # Errors
+    /// A tensor error building a parameter.
     pub fn new(rng: &mut ChaCha8Rng, norm_mean: &[f32], norm_std: &[f32]) -> Result<Model> {
         let mut vars = BTreeMap::new();
         for spec in arch::TENSORS.iter().filter(|t| t.part != Part::Normalizer) {
@@ -91,6 +94,9 @@ impl Model {
     }
 
     /// Normalise, clip, and run the two ELU layers: (batch, 28) → (batch, 128).
+    ///
+    /// # Errors
+    /// A tensor error (an input of the wrong width).
     pub fn features(&self, obs: &Tensor) -> Result<Tensor> {
         let n = obs
             .broadcast_sub(&self.norm_mean)?
@@ -101,6 +107,9 @@ impl Model {
     }
 
     /// A head's mean and clamped log-std: (batch, 128) → 2 × (batch, 5).
+    ///
+    /// # Errors
+    /// A tensor error (features of the wrong width).
     pub fn head(&self, head: Head, features: &Tensor) -> Result<(Tensor, Tensor)> {
         let p = format!("heads.{}", head.name());
         let mean = self.linear(&format!("{p}.mean"))?.forward(features)?;
@@ -112,6 +121,9 @@ impl Model {
     }
 
     /// One LSTM cell step (PyTorch LSTMCell, gate order i, f, g, o).
+    ///
+    /// # Errors
+    /// A tensor error (inputs or state of the wrong width).
     pub fn lstm_step(&self, x: &Tensor, h: &Tensor, c: &Tensor) -> Result<(Tensor, Tensor)> {
         let w_ih = self.var("arbiter.lstm.weight_ih")?.as_tensor();
         let w_hh = self.var("arbiter.lstm.weight_hh")?.as_tensor();
@@ -132,6 +144,9 @@ impl Model {
     }
 
     /// Actor logits (batch, 3) and critic value (batch, 1) from the LSTM output.
+    ///
+    /// # Errors
+    /// A tensor error (a state of the wrong width).
     pub fn actor_critic(&self, h: &Tensor) -> Result<(Tensor, Tensor)> {
         Ok((
             self.linear("arbiter.actor")?.forward(h)?,
@@ -140,6 +155,9 @@ impl Model {
     }
 
     /// A zero LSTM state for a batch of one.
+    ///
+    /// # Errors
+    /// A tensor error allocating the state.
     pub fn zero_state() -> Result<(Tensor, Tensor)> {
         let z = Tensor::zeros((1, LSTM_HIDDEN), DType::F32, &Device::Cpu)?;
         Ok((z.clone(), z))
@@ -171,6 +189,9 @@ impl Model {
     }
 
     /// Loads every parameter present in `checkpoint`; others keep their current values.
+    ///
+    /// # Errors
+    /// A tensor error: a tensor of a shape or name this model does not have.
     pub fn load_checkpoint(&mut self, checkpoint: &Checkpoint) -> Result<()> {
         for (name, tensor) in checkpoint.tensors() {
             match name {
@@ -189,6 +210,9 @@ impl Model {
     }
 
     /// Every parameter and the normaliser, under `model.<name>` (for resume checkpoints).
+    ///
+    /// # Errors
+    /// A tensor error copying a parameter.
     pub fn named_tensors(&self) -> Result<Vec<(String, Tensor)>> {
         let mut out = vec![
             (
@@ -241,6 +265,9 @@ impl Model {
     }
 
     /// A bit-exact snapshot of some parameters (used to prove freezing).
+    ///
+    /// # Errors
+    /// A tensor error reading a parameter.
     pub fn snapshot(&self, part: Part) -> Result<Vec<Vec<u32>>> {
         self.part_vars(part)
             .iter()
@@ -257,11 +284,17 @@ impl Model {
 }
 
 /// Converts one policy input into a (1, 28) tensor.
+///
+/// # Errors
+/// A tensor error.
 pub fn input_tensor(input: &[f32; OBS_DIM]) -> Result<Tensor> {
     Tensor::from_slice(input, (1, OBS_DIM), &Device::Cpu)
 }
 
 /// Converts a batch of policy inputs into a (n, 28) tensor.
+///
+/// # Errors
+/// A tensor error.
 pub fn batch_tensor(inputs: &[[f32; OBS_DIM]]) -> Result<Tensor> {
     let flat: Vec<f32> = inputs.iter().flatten().copied().collect();
     Tensor::from_vec(flat, (inputs.len(), OBS_DIM), &Device::Cpu)

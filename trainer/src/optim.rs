@@ -35,6 +35,9 @@ pub struct ResumableAdamW {
 
 impl ResumableAdamW {
     /// Zero moments for every float parameter in `vars`.
+    ///
+    /// # Errors
+    /// A tensor error allocating the moments.
     pub fn new(vars: Vec<Var>, params: ParamsAdamW) -> Result<ResumableAdamW> {
         let slots = vars
             .into_iter()
@@ -56,6 +59,9 @@ impl ResumableAdamW {
     }
 
     /// One AdamW step on the parameters `grads` has gradients for.
+    ///
+    /// # Errors
+    /// A tensor error in the update.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         self.step += 1;
         let p = &self.params;
@@ -82,11 +88,17 @@ impl ResumableAdamW {
     }
 
     /// Backpropagates `loss` and steps.
+    ///
+    /// # Errors
+    /// A tensor error in backpropagation or the update.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
         self.step(&loss.backward()?)
     }
 
     /// A copy of the state (independent of later steps).
+    ///
+    /// # Errors
+    /// A tensor error copying the moments.
     pub fn state(&self) -> Result<AdamState> {
         let copy = |v: &Var| v.as_tensor().copy();
         Ok(AdamState {
@@ -105,6 +117,9 @@ impl ResumableAdamW {
     }
 
     /// Puts a saved state back; the shapes must match the parameters.
+    ///
+    /// # Errors
+    /// A state with another number or shape of parameters.
     pub fn restore(&mut self, state: &AdamState) -> Result<()> {
         let n = self.slots.len();
         if state.first_moments.len() != n || state.second_moments.len() != n {
@@ -129,6 +144,9 @@ impl ResumableAdamW {
 }
 
 /// Scales the gradients of `vars` so their global L2 norm is at most `max_norm`.
+///
+/// # Errors
+/// A tensor error.
 pub fn clip_grad_norm(
     grads: &mut GradStore,
     vars: &[Var],

@@ -13,15 +13,15 @@ fn expert_solves_every_task_on_a_sample_of_seeds() {
         (Task::Rotated, Object::Bar),
     ] {
         let report = evaluate_expert(task, object, 24, 7, 2, true).expect("expert runs");
-        assert_eq!(report.episodes, 24);
+        assert_eq!(report.outcome.episodes, 24);
         assert!(
-            report.success_rate >= 0.95,
+            report.outcome.success_rate >= 0.95,
             "{}/{}: {}",
             task.name(),
             object.name(),
-            report.success_rate
+            report.outcome.success_rate
         );
-        assert_eq!(report.sim_faults, 0);
+        assert_eq!(report.outcome.sim_faults, 0);
         assert_eq!(
             report.by_yaw_bin.iter().map(|b| b.episodes).sum::<usize>(),
             24

@@ -30,11 +30,56 @@ fn small_bc() -> BcConfig {
     }
 }
 
+/// A behaviour-cloning trainer on the rotated task after its warm-up.
+fn bc_trainer(
+    scene: &Scene,
+    expert: Expert,
+    strategy: Strategy,
+    config: BcConfig,
+    seed: u64,
+) -> BcTrainer {
+    BcTrainer::new(BcSetup {
+        scene,
+        task: Task::Rotated,
+        strategy,
+        config,
+        expert,
+        seed,
+    })
+    .expect("bc")
+}
+
 fn random_model(seed: u64) -> Model {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mean: Vec<f32> = (0..28).map(|_| rng.random_range(-0.5..0.5)).collect();
     let std: Vec<f32> = (0..28).map(|_| rng.random_range(0.1..2.0)).collect();
     Model::new(&mut rng, &mean, &std).expect("model")
+}
+
+/// The choreographer on one thread (the only deterministic schedule) for `budget`
+/// episodes, continuing the training sequence of `seed` after `first_episode`.
+fn choreographer(
+    scene: &Scene,
+    expert: &Expert,
+    model: &Model,
+    budget: usize,
+    seed: u64,
+    first_episode: usize,
+) -> a3c::ChoreoResult {
+    let config = A3cConfig {
+        budget,
+        ..A3cConfig::default()
+    };
+    let setup = A3cSetup {
+        scene,
+        task: Task::Rotated,
+        expert,
+        config: &config,
+        seed,
+        first_episode,
+        threads: 1,
+    };
+    a3c::train(&setup, model, &A3cHooks::none(), None).expect("a3c")
 }
 
 fn vec_of(t: &candle_core::Tensor) -> Vec<f32> {
@@ -91,15 +136,7 @@ fn candle_forward_matches_policy_core_f32_within_1e5() {
 #[test]
 fn behaviour_cloning_learns_approach_and_freezing_keeps_features_bit_identical() {
     let (scene, expert) = scene_and_expert();
-    let mut bc = BcTrainer::new(BcSetup {
-        scene: &scene,
-        task: Task::Rotated,
-        strategy: Strategy::SeparateFreeze,
-        config: small_bc(),
-        expert,
-        seed: 5,
-    })
-    .expect("bc");
+    let mut bc = bc_trainer(&scene, expert, Strategy::SeparateFreeze, small_bc(), 5);
     bc.train_stage(Head::Approach, &BcHooks::none())
         .expect("approach");
     let log = &bc.log;
@@ -143,15 +180,7 @@ fn without_freezing_later_stages_update_the_features() {
         stage_budget: 8,
         ..small_bc()
     };
-    let mut bc = BcTrainer::new(BcSetup {
-        scene: &scene,
-        task: Task::Rotated,
-        strategy: Strategy::Separate,
-        config,
-        expert,
-        seed: 5,
-    })
-    .expect("bc");
+    let mut bc = bc_trainer(&scene, expert, Strategy::Separate, config, 5);
     bc.train_stage(Head::Approach, &BcHooks::none())
         .expect("approach");
     let before = bc.model.snapshot(Part::Features).expect("snapshot");
@@ -168,30 +197,9 @@ fn same_seed_with_one_thread_gives_identical_weights() {
             stage_budget: 6,
             ..small_bc()
         };
-        let mut bc = BcTrainer::new(BcSetup {
-            scene: &scene,
-            task: Task::Rotated,
-            strategy: Strategy::SeparateFreeze,
-            config,
-            expert,
-            seed: 11,
-        })
-        .expect("bc");
+        let mut bc = bc_trainer(&scene, expert, Strategy::SeparateFreeze, config, 11);
         bc.train(&BcHooks::none()).expect("train");
-        let a3c_config = A3cConfig {
-            budget: 4,
-            ..A3cConfig::default()
-        };
-        let setup = A3cSetup {
-            scene: &scene,
-            task: Task::Rotated,
-            expert: &expert,
-            config: &a3c_config,
-            seed: 11,
-            first_episode: bc.episodes_used,
-            threads: 1,
-        };
-        a3c::train(&setup, &bc.model, &A3cHooks::none(), None).expect("a3c");
+        choreographer(&scene, &expert, &bc.model, 4, 11, bc.episodes_used);
         [Part::Features, Part::Head(Head::Retract), Part::Arbiter]
             .map(|p| bc.model.snapshot(p).expect("snapshot"))
     };
@@ -206,20 +214,7 @@ fn one_a3c_worker_trains_every_episode_in_order_and_only_the_arbiter_changes() {
     let features = model.snapshot(Part::Features).expect("snapshot");
     let head = model.snapshot(Part::Head(Head::Grasp)).expect("snapshot");
     let arbiter = model.snapshot(Part::Arbiter).expect("snapshot");
-    let config = A3cConfig {
-        budget: 8,
-        ..A3cConfig::default()
-    };
-    let setup = A3cSetup {
-        scene: &scene,
-        task: Task::Rotated,
-        expert: &expert,
-        config: &config,
-        seed: 2,
-        first_episode: 30,
-        threads: 1,
-    };
-    let result = a3c::train(&setup, &model, &A3cHooks::none(), None).expect("a3c");
+    let result = choreographer(&scene, &expert, &model, 8, 2, 30);
     assert_eq!(result.updates_per_worker, vec![8]);
     assert_eq!(result.episodes, 8);
     // Episodes continue the run's numbering after `first_episode`, each logged once.

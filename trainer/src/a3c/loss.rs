@@ -104,6 +104,9 @@ pub(super) struct Targets {
 
 impl Targets {
     /// GAE over the whole episode from the critic's current values.
+    ///
+    /// # Errors
+    /// A tensor error.
     pub fn new(
         model: &Model,
         config: &A3cConfig,

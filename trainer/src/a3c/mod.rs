@@ -56,36 +56,8 @@ pub type EvalHook<'a> = &'a (dyn Fn(&Model) -> Result<f64> + Sync);
 /// moments, best arbiter); the model's weights are read by the hook itself.
 pub type CheckpointHook<'a> = &'a (dyn Fn(&ChoreoProgress, Tensors) -> Result<()> + Sync);
 
-/// What the periodic hooks of the choreographer are given.
-pub struct A3cHooks<'a> {
-    /// Periodic deterministic evaluation every `eval_every` training episodes (0: off).
-    pub eval_every: usize,
-    pub eval: Option<EvalHook<'a>>,
-    /// A resume checkpoint every `checkpoint_every` training episodes (0: off).
-    pub checkpoint_every: usize,
-    pub checkpoint: Option<CheckpointHook<'a>>,
-}
-
-impl<'a> A3cHooks<'a> {
-    /// No evaluations, no checkpoints.
-    pub fn none() -> A3cHooks<'a> {
-        A3cHooks {
-            eval_every: 0,
-            eval: None,
-            checkpoint_every: 0,
-            checkpoint: None,
-        }
-    }
-
-    /// Periodic evaluations only.
-    pub fn eval(eval_every: usize, eval: EvalHook<'a>) -> A3cHooks<'a> {
-        A3cHooks {
-            eval_every,
-            eval: Some(eval),
-            ..A3cHooks::none()
-        }
-    }
-}
+/// The choreographer's periodic evaluation and checkpoint.
+pub type A3cHooks<'a> = crate::hooks::Hooks<EvalHook<'a>, CheckpointHook<'a>>;
 
 /// What one choreographer stage runs on.
 pub struct A3cSetup<'a> {

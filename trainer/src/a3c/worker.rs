@@ -146,10 +146,8 @@ fn periodic(
     index: usize,
     episode: usize,
 ) -> Result<()> {
-    let hooks = shared.hooks;
-    let due = |every: usize| every > 0 && episode.is_multiple_of(every);
-    let eval = hooks.eval.filter(|_| due(hooks.eval_every));
-    let checkpoint = hooks.checkpoint.filter(|_| due(hooks.checkpoint_every));
+    let eval = shared.hooks.eval_due(episode);
+    let checkpoint = shared.hooks.checkpoint_due(episode);
     if eval.is_none() && checkpoint.is_none() {
         return Ok(());
     }

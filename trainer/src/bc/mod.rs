@@ -63,37 +63,9 @@ pub type EvalHook<'a> = &'a (dyn Fn(&Model, Head) -> Result<f64> + Sync);
 /// Writes a resume checkpoint from the trainer's record and tensors.
 pub type CheckpointHook<'a> = &'a dyn Fn(BcProgress, Tensors) -> Result<()>;
 
-/// What the periodic hooks of behaviour cloning are given.
-pub struct BcHooks<'a> {
-    /// Periodic deterministic evaluation every `eval_every` training episodes (0: off).
-    pub eval_every: usize,
-    pub eval: Option<EvalHook<'a>>,
-    /// A resume checkpoint every `checkpoint_every` training episodes and at the end of
-    /// every stage (0: off).
-    pub checkpoint_every: usize,
-    pub checkpoint: Option<CheckpointHook<'a>>,
-}
-
-impl<'a> BcHooks<'a> {
-    /// No evaluations, no checkpoints.
-    pub fn none() -> BcHooks<'a> {
-        BcHooks {
-            eval_every: 0,
-            eval: None,
-            checkpoint_every: 0,
-            checkpoint: None,
-        }
-    }
-
-    /// Periodic evaluations only.
-    pub fn eval(eval_every: usize, eval: EvalHook<'a>) -> BcHooks<'a> {
-        BcHooks {
-            eval_every,
-            eval: Some(eval),
-            ..BcHooks::none()
-        }
-    }
-}
+/// Behaviour cloning's periodic evaluation and checkpoint (a checkpoint is also written
+/// at the end of every stage when `checkpoint_every` is not 0).
+pub type BcHooks<'a> = crate::hooks::Hooks<EvalHook<'a>, CheckpointHook<'a>>;
 
 /// What every behaviour-cloning trainer is built from.
 #[derive(Clone)]
@@ -294,10 +266,7 @@ impl BcTrainer {
         while self.episodes_used - stage.start + warmup_in_stage < self.config.stage_budget {
             let rolling = self.stage_episode(&mut stage)?;
             crate::progress::tick(&bar, rolling);
-            if let Some(eval) = hooks
-                .eval
-                .filter(|_| due(hooks.eval_every, self.episodes_used))
-            {
+            if let Some(eval) = hooks.eval_due(self.episodes_used) {
                 let success = eval(&self.model, head)?;
                 self.evaluations
                     .push((self.episodes_used, head.name().into(), success));
@@ -307,10 +276,7 @@ impl BcTrainer {
                 saturated = true;
                 break;
             }
-            if let Some(checkpoint) = hooks
-                .checkpoint
-                .filter(|_| due(hooks.checkpoint_every, self.episodes_used))
-            {
+            if let Some(checkpoint) = hooks.checkpoint_due(self.episodes_used) {
                 let cursor = StageCursor {
                     head: head.name().into(),
                     start: stage.start,
@@ -379,9 +345,4 @@ impl BcTrainer {
         self.env_time_s += env_time_s;
         Ok(success)
     }
-}
-
-/// Whether a periodic action every `every` episodes (0: never) is due after `episodes`.
-fn due(every: usize, episodes: usize) -> bool {
-    every > 0 && episodes.is_multiple_of(every)
 }

@@ -72,9 +72,10 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
     for dir in [out.clone(), out.join("checkpoints"), out.join("plots")] {
         std::fs::create_dir_all(&dir).map_err(TrainError::io(&dir))?;
     }
-    let snapshot = match config.resume {
-        true => record::load(config)?,
-        false => None,
+    let snapshot = if config.resume {
+        record::load(config)?
+    } else {
+        None
     };
     write_json(&out.join("config.json"), config)?;
     let clock = Checkpointer::new(config, snapshot.as_ref().map(|s| &s.progress));
@@ -99,7 +100,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         seed: config.seed,
     };
 
-    let bc = stages::behaviours(setup, snapshot.as_ref(), &eval, &clock)?;
+    let bc = stages::behaviours(setup, snapshot.as_ref(), &eval)?;
     let mut episodes = StageEpisodes::of_behaviours(&bc.stages);
     let mut train_env_time_s = bc.env_time_s;
     let mut metrics = Metrics::default();
@@ -109,7 +110,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
     } else {
         let composed = stages::export_behaviours(&bc, &eval, out)?;
         if config.choreographer {
-            let choreo = stages::choreographer(&bc, snapshot.as_ref(), &eval, &clock)?;
+            let choreo = stages::choreographer(&bc, snapshot.as_ref(), &eval)?;
             episodes.choreographer = choreo.episodes;
             train_env_time_s += choreo.env_time_s;
             metrics.choreographer(&choreo);
@@ -126,29 +127,14 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
     let shipped = stages::ship(&bc, kind, sequencing, &eval, out)?;
     metrics.write(config, out)?;
 
-    let eval_time = clock.eval_time();
-    let summary = Summary {
-        task: config.task.name().into(),
-        object: config.object.name().into(),
-        strategy: config.strategy.name().into(),
-        reward: format!("{:?}", config.reward).to_lowercase(),
-        seed: config.seed,
-        threads: config.threads,
-        train_episodes_total: episodes.total(),
-        train_episodes_by_stage: episodes,
-        eval_episodes: shipped.f32_eval.episodes,
-        eval_success_rate: shipped.f32_eval.success_rate,
-        eval_ci95: shipped.f32_eval.ci95,
-        eval_success_rate_int8: shipped.int8_eval.success_rate,
-        behaviours_expert_sequenced_success: behaviours_success,
-        sim_faults: shipped.f32_eval.sim_faults,
-        blob_bytes_f32: shipped.f32_bytes,
-        blob_bytes_int8: shipped.int8_bytes,
-        wall_clock_s: clock.wall_clock_s(),
-        env_time_s: train_env_time_s + eval_time.env_s,
+    let summary = Summary::new(
+        config,
+        episodes,
+        &shipped,
+        behaviours_success,
         train_env_time_s,
-        eval_wall_s: eval_time.wall_s,
-    };
+        &clock,
+    );
     write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)
 }

@@ -10,6 +10,8 @@ use crate::error::{Result, TrainError};
 use crate::plot::{Series, line_plot};
 
 use super::RunConfig;
+use super::record::Checkpointer;
+use super::stages::Shipped;
 
 /// summary.json (field names fixed by the trainer issue).
 #[derive(Clone, Debug, Serialize)]
@@ -20,8 +22,10 @@ pub struct Summary {
     pub reward: String,
     pub seed: u64,
     pub threads: usize,
+    /// Every training episode, warm-up included (the sum of `train_episodes_by_stage`).
     pub train_episodes_total: usize,
     pub train_episodes_by_stage: StageEpisodes,
+    /// The final evaluation of the f32 blob: episodes, success, Wilson interval.
     pub eval_episodes: usize,
     pub eval_success_rate: f64,
     pub eval_ci95: [f64; 2],
@@ -39,6 +43,44 @@ pub struct Summary {
     pub train_env_time_s: f64,
     /// Wall-clock spent in periodic and final evaluations (included in wall_clock_s).
     pub eval_wall_s: f64,
+}
+
+impl Summary {
+    /// The summary of a finished run: its configuration, the training episodes by stage,
+    /// what shipped and how it did, the expert-sequenced behaviours' success, and the
+    /// clocks.
+    pub fn new(
+        config: &RunConfig,
+        episodes: StageEpisodes,
+        shipped: &Shipped,
+        behaviours_success: Option<f64>,
+        train_env_time_s: f64,
+        clock: &Checkpointer,
+    ) -> Summary {
+        let eval_time = clock.eval_time();
+        Summary {
+            task: config.task.name().into(),
+            object: config.object.name().into(),
+            strategy: config.strategy.name().into(),
+            reward: format!("{:?}", config.reward).to_lowercase(),
+            seed: config.seed,
+            threads: config.threads,
+            train_episodes_total: episodes.total(),
+            train_episodes_by_stage: episodes,
+            eval_episodes: shipped.f32_eval.episodes,
+            eval_success_rate: shipped.f32_eval.success_rate,
+            eval_ci95: shipped.f32_eval.ci95,
+            eval_success_rate_int8: shipped.int8_eval.success_rate,
+            behaviours_expert_sequenced_success: behaviours_success,
+            sim_faults: shipped.f32_eval.sim_faults,
+            blob_bytes_f32: shipped.f32_bytes,
+            blob_bytes_int8: shipped.int8_bytes,
+            wall_clock_s: clock.wall_clock_s(),
+            env_time_s: train_env_time_s + eval_time.env_s,
+            train_env_time_s,
+            eval_wall_s: eval_time.wall_s,
+        }
+    }
 }
 
 /// Training episodes by stage (summary.json).

@@ -8,7 +8,7 @@ use export::{Checkpoint, Precision};
 use policy_core::arch::ModelKind;
 
 use super::eval::Evaluator;
-use super::record::{self, Checkpointer, RunSnapshot};
+use super::record::{self, RunSnapshot};
 use crate::a3c::{self, A3cHooks, A3cSetup, ChoreoProgress, ChoreoResult};
 use crate::bc::{BcHooks, BcSetup, BcTrainer, StageResult};
 use crate::error::{Result, TrainError};
@@ -52,9 +52,8 @@ pub fn behaviours(
     setup: BcSetup,
     snapshot: Option<&RunSnapshot>,
     eval: &Evaluator,
-    clock: &Checkpointer,
 ) -> Result<BcTrainer> {
-    let config = eval.config;
+    let (config, clock) = (eval.config, eval.clock);
     let earlier = match &config.behaviours_from {
         Some(dir) => Some(earlier_behaviours(dir)?),
         None => None,
@@ -104,9 +103,8 @@ pub fn choreographer(
     bc: &BcTrainer,
     snapshot: Option<&RunSnapshot>,
     eval: &Evaluator,
-    clock: &Checkpointer,
 ) -> Result<ChoreoResult> {
-    let config = eval.config;
+    let (config, clock) = (eval.config, eval.clock);
     let mut a3c_config = config.a3c.clone();
     a3c_config.reward = config.reward;
     let bc_progress = bc.progress(None);
