@@ -3,8 +3,10 @@
 //! rewards of the condition are recorded per decision.
 
 use candle_core::{D, Tensor};
-use policy_core::arch::{Behaviour, N_BEHAVIOURS};
+use policy_core::arch::Behaviour;
 use rand::Rng;
+use rand::distr::Distribution;
+use rand::distr::weighted::WeightedIndex;
 use rand_chacha::ChaCha8Rng;
 use sim_harness::rollout::{Agent, drive_episode};
 use sim_harness::{FetchEnv, Step};
@@ -40,18 +42,11 @@ struct Choreographer<'a> {
     active: Option<Behaviour>,
 }
 
-/// Draws an index from `probs` by inverse transform with one uniform draw (the last index
-/// if rounding leaves the sum short of the draw).
-fn sample_categorical(probs: &[f32], rng: &mut ChaCha8Rng) -> usize {
-    let u: f32 = rng.random();
-    let mut acc = 0.0;
-    for (k, p) in probs.iter().enumerate() {
-        acc += p;
-        if u < acc {
-            return k;
-        }
-    }
-    N_BEHAVIOURS - 1
+/// Draws a behaviour index with probabilities `probs` (the arbiter's softmax).
+fn sample_categorical(probs: &[f32], rng: &mut ChaCha8Rng) -> Result<usize> {
+    let choice = WeightedIndex::new(probs)
+        .map_err(|_| TrainError::Invariant("arbiter probabilities are not a distribution"))?;
+    Ok(choice.sample(rng))
 }
 
 impl Choreographer<'_> {
@@ -70,7 +65,7 @@ impl Choreographer<'_> {
         };
         let choice = match previous {
             Some(p) if keep => p,
-            _ => sample_categorical(&probs, self.rng),
+            _ => sample_categorical(&probs, self.rng)?,
         };
         self.traj.repeats.push(previous == Some(choice));
         let behaviour =
@@ -172,4 +167,30 @@ pub(super) fn rollout(
         *r += config.success_reward;
     }
     Ok((traj, end.env_time_s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn categorical_sampling_follows_the_probabilities() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let probs = [0.2f32, 0.5, 0.3];
+        let mut counts = [0usize; 3];
+        let n = 20_000;
+        for _ in 0..n {
+            counts[sample_categorical(&probs, &mut rng).expect("a distribution")] += 1;
+        }
+        for (c, p) in counts.iter().zip(probs) {
+            // Four standard deviations of a frequency over 20,000 draws is under 0.015.
+            assert!((*c as f32 / n as f32 - p).abs() < 0.015, "{counts:?}");
+        }
+        assert_eq!(
+            sample_categorical(&[0.0, 1.0, 0.0], &mut rng).expect("one-hot"),
+            1
+        );
+        assert!(sample_categorical(&[0.0, 0.0, 0.0], &mut rng).is_err());
+    }
 }
