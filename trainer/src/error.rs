@@ -35,6 +35,10 @@ pub enum TrainError {
     /// written; `path` is the file.
     #[error("{}: {problem}", path.display())]
     File { path: PathBuf, problem: String },
+    /// Rendering evaluation episodes failed (no offscreen OpenGL, an unwritable output,
+    /// a replay that diverged).
+    #[error("rendering: {0}")]
+    Render(String),
     /// policy-core refused a blob.
     #[error("{what} is not a valid policy blob: {problem}")]
     Blob { what: String, problem: String },
