@@ -4,6 +4,7 @@
 //! One [`Scene`] per object holds the shared model; one [`FetchEnv`] per thread holds a
 //! `MjData`. [`layout`] is the single definition of the observation and action vectors.
 
+pub mod conditions;
 pub mod env;
 pub mod error;
 pub mod faults;

@@ -80,6 +80,8 @@ pub struct Ids {
     pub gripper_body: usize,
     pub mocap: usize,
     pub object_qpos: usize,
+    /// First velocity address of the block's free joint.
+    pub object_dof: usize,
     /// (qpos address, qvel address) of the right then the left finger joint.
     pub fingers: [(usize, usize); 2],
     /// For each actuator, the qpos address of the joint it drives.
@@ -260,6 +262,14 @@ fn reset_mocap_welds(model: &mut MjModel) {
     }
 }
 
+fn joint_dof_adr(model: &MjModel, name: &str) -> Result<usize, SimError> {
+    let id = model
+        .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
+        .ok_or_else(|| SimError::Model(format!("joint `{name}` not found")))?;
+    usize::try_from(model.jnt_dofadr()[id])
+        .map_err(|_| SimError::Model(format!("joint `{name}` has no velocity")))
+}
+
 fn joint_qpos_adr(model: &MjModel, name: &str) -> Result<usize, SimError> {
     let id = model
         .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
@@ -295,6 +305,7 @@ impl Ids {
             gripper_body: id(MjtObjBase::mjOBJ_BODY, "robot0:gripper_link")?,
             mocap,
             object_qpos: joint_qpos_adr(model, "object0:joint")?,
+            object_dof: joint_dof_adr(model, "object0:joint")?,
             fingers: [
                 finger("robot0:r_gripper_finger_joint")?,
                 finger("robot0:l_gripper_finger_joint")?,

@@ -19,6 +19,12 @@ pub enum Stream {
     A3cWorker,
     /// Observation noise of a linked run (ASCII "noise").
     ObservationNoise,
+    /// A condition profile's sensor noise and calibration bias, per episode.
+    Sensor,
+    /// A condition profile's dynamics draw, per episode.
+    Dynamics,
+    /// When and where a knock moves the block, per episode.
+    Knock,
 }
 
 impl Stream {
@@ -28,6 +34,10 @@ impl Stream {
         match self {
             Stream::A3cWorker => 0xA3C0,
             Stream::ObservationNoise => 0x006E_6F69_7365,
+            // ASCII "sensor", "dynamo", "knock".
+            Stream::Sensor => 0x7365_6E73_6F72,
+            Stream::Dynamics => 0x6479_6E61_6D6F,
+            Stream::Knock => 0x6B6E_6F63_6B,
         }
     }
 
@@ -99,8 +109,16 @@ mod tests {
 
     #[test]
     fn streams_of_one_seed_differ() {
-        assert_ne!(Stream::A3cWorker.of(7), Stream::ObservationNoise.of(7));
-        assert_ne!(Stream::A3cWorker.of(7), 7);
+        let all = [
+            Stream::A3cWorker,
+            Stream::ObservationNoise,
+            Stream::Sensor,
+            Stream::Dynamics,
+            Stream::Knock,
+        ];
+        let seeds: HashSet<u64> = all.iter().map(|s| s.of(7)).collect();
+        assert_eq!(seeds.len(), all.len());
+        assert!(!seeds.contains(&7));
     }
 
     #[test]
