@@ -484,8 +484,8 @@ mod tests {
         let exact = |t| crate::layout::policy_input(&truth(t), &GOAL);
         assert_eq!(seen[0], exact(0));
         assert_eq!(seen[1], exact(0), "nothing newer has arrived yet");
-        for t in 2..6 {
-            assert_eq!(seen[t], exact(t - 2), "step {t}");
+        for (t, input) in seen.iter().enumerate().skip(2) {
+            assert_eq!(*input, exact(t - 2), "step {t}");
         }
     }
 

@@ -37,7 +37,7 @@ impl Stream {
             // ASCII "sensor", "dynamo", "knock".
             Stream::Sensor => 0x7365_6E73_6F72,
             Stream::Dynamics => 0x6479_6E61_6D6F,
-            Stream::Knock => 0x6B6E_6F63_6B,
+            Stream::Knock => 0x006B_6E6F_636B,
         }
     }
 
