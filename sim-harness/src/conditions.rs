@@ -33,8 +33,9 @@ pub struct SensorNoise {
     pub object_pos_m: f64,
     /// Object position bias, drawn once per episode (camera calibration), metres.
     pub object_bias_m: f64,
-    /// Object orientation (each Euler angle, so the yaw too), radians.
-    pub object_rot_rad: f64,
+    /// Object yaw (about the vertical), radians. Roll and pitch of a block on a table or in
+    /// a gripper are not estimated by the camera pipeline this models; they stay exact.
+    pub object_yaw_rad: f64,
     /// Gripper position (arm kinematics), metres.
     pub grip_pos_m: f64,
     /// Finger joint positions, metres.
@@ -45,7 +46,7 @@ impl SensorNoise {
     pub const EXACT: SensorNoise = SensorNoise {
         object_pos_m: 0.0,
         object_bias_m: 0.0,
-        object_rot_rad: 0.0,
+        object_yaw_rad: 0.0,
         grip_pos_m: 0.0,
         finger_m: 0.0,
     };
@@ -55,7 +56,7 @@ impl SensorNoise {
         SensorNoise {
             object_pos_m: self.object_pos_m * k,
             object_bias_m: self.object_bias_m * k,
-            object_rot_rad: self.object_rot_rad * k,
+            object_yaw_rad: self.object_yaw_rad * k,
             grip_pos_m: self.grip_pos_m * k,
             finger_m: self.finger_m * k,
         }
@@ -121,7 +122,7 @@ impl Profile {
             sensor: SensorNoise {
                 object_pos_m: 0.005,
                 object_bias_m: 0.003,
-                object_rot_rad: 3f64.to_radians(),
+                object_yaw_rad: 3f64.to_radians(),
                 grip_pos_m: 0.001,
                 finger_m: 0.0005,
             },
@@ -272,10 +273,9 @@ impl Sensor {
         });
         let fingers: [f64; 2] =
             std::array::from_fn(|k| truth[GRIPPER_STATE.start + k] + gaussian(rng, n.finger_m));
-        let mut rot: [f64; 3] =
-            std::array::from_fn(|k| truth[OBJECT_ROT.start + k] + gaussian(rng, n.object_rot_rad));
         let yaw = OBJECT_YAW - OBJECT_ROT.start;
-        rot[yaw] = fold_yaw(rot[yaw], self.yaw_period);
+        let mut rot: [f64; 3] = std::array::from_fn(|k| truth[OBJECT_ROT.start + k]);
+        rot[yaw] = fold_yaw(rot[yaw] + gaussian(rng, n.object_yaw_rad), self.yaw_period);
         let now = Measured {
             grip,
             object,

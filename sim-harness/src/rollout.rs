@@ -7,7 +7,8 @@
 use policy_core::arch::{Behaviour, Head};
 use policy_core::{Policy, PolicyState};
 
-use crate::env::{FetchEnv, InitialConditions, RewardKind, Task};
+use crate::conditions::{KNOCK_EPISODE_STEPS, KnockPlan, Knocker, Perturbation, Profile, Sensor};
+use crate::env::{FetchEnv, InitialConditions, MAX_EPISODE_STEPS, RewardKind, Task};
 use crate::error::SimError;
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 use crate::scene::Scene;
@@ -154,13 +155,59 @@ impl PartialEq for EpisodeResult {
     }
 }
 
-/// Runs one full episode (until truncation) from `seed`.
+/// The conditions an episode runs under: a profile (what the policy sees, how the world
+/// behaves) and a perturbation. One per controller, like the controller's own state.
+#[derive(Clone, Debug)]
+pub struct Conditions {
+    pub profile: Profile,
+    pub perturbation: Perturbation,
+    sensor: Sensor,
+}
+
+impl Conditions {
+    pub fn new(profile: Profile, perturbation: Perturbation, object: crate::Object) -> Self {
+        let sensor = Sensor::new(&profile, object.yaw_period());
+        Conditions {
+            profile,
+            perturbation,
+            sensor,
+        }
+    }
+
+    /// The simulator as it is: the true state, at once, nominal dynamics, no perturbation.
+    pub fn ideal(object: crate::Object) -> Self {
+        Conditions::new(Profile::ideal(), Perturbation::None, object)
+    }
+}
+
+/// Runs one full episode (until truncation) from `seed`, under ideal conditions.
 pub fn run_episode(
     env: &mut FetchEnv,
     controller: &mut dyn Controller,
     seed: u64,
 ) -> Result<EpisodeResult, SimError> {
+    let mut conditions = Conditions::ideal(env.object());
+    run_episode_in(env, controller, seed, &mut conditions)
+}
+
+/// Runs one full episode from `seed` under `conditions`: the controller sees what the
+/// profile's sensor reports; success is judged on the true state.
+pub fn run_episode_in(
+    env: &mut FetchEnv,
+    controller: &mut dyn Controller,
+    seed: u64,
+    conditions: &mut Conditions,
+) -> Result<EpisodeResult, SimError> {
     let timer = std::time::Instant::now();
+    env.set_dynamics(&conditions.profile.draw_dynamics(seed))?;
+    let mut knocker = (conditions.perturbation == Perturbation::Knock)
+        .then(|| Knocker::new(KnockPlan::draw(seed)));
+    env.set_episode_steps(if knocker.is_some() {
+        KNOCK_EPISODE_STEPS
+    } else {
+        MAX_EPISODE_STEPS
+    });
+    conditions.sensor.begin_episode(seed);
     env.reseed(seed);
     let initial = env.sample_initial_conditions();
     let mut observation = env.reset_to(&initial)?;
@@ -168,10 +215,19 @@ pub fn run_episode(
     controller.reset();
     let mut first_success_step = None;
     loop {
-        let action = controller.act(&observation.policy_input());
+        let input = conditions
+            .sensor
+            .observe(&observation.observation, &observation.desired_goal);
+        let action = controller.act(&input);
         let action = env.task().from_policy_action(&action.map(f64::from));
         let timer = std::time::Instant::now();
-        let step = env.step(&action)?;
+        let mut step = env.step(&action)?;
+        if let Some(knocker) = knocker.as_mut() {
+            if !step.truncated && knocker.after_step(env, &step.observation.achieved_goal) {
+                step.observation = env.observe();
+                step.is_success = step.observation.goal_distance() < crate::env::DISTANCE_THRESHOLD;
+            }
+        }
         env_time_s += timer.elapsed().as_secs_f64();
         if step.is_success && first_success_step.is_none() {
             first_success_step = Some(env.steps());
@@ -204,6 +260,24 @@ where
     C: Controller,
     F: Fn() -> C + Sync,
 {
+    let ideal = Conditions::ideal(scene.object());
+    run_episodes_in(scene, task, seeds, threads, make_controller, &ideal)
+}
+
+/// [`run_episodes`] under `conditions` (each thread gets its own copy). Every draw of the
+/// conditions is seeded by the episode seed, so results do not depend on the thread count.
+pub fn run_episodes_in<C, F>(
+    scene: &Scene,
+    task: Task,
+    seeds: &[u64],
+    threads: usize,
+    make_controller: F,
+    conditions: &Conditions,
+) -> Result<Vec<EpisodeResult>, SimError>
+where
+    C: Controller,
+    F: Fn() -> C + Sync,
+{
     let threads = threads.clamp(1, seeds.len().max(1));
     let chunk = seeds.len().div_ceil(threads).max(1);
     let results: Vec<Result<Vec<EpisodeResult>, SimError>> = std::thread::scope(|s| {
@@ -214,8 +288,11 @@ where
                 s.spawn(move || {
                     let mut env = FetchEnv::new(scene, task, RewardKind::Sparse)?;
                     let mut controller = make_controller();
+                    let mut conditions = conditions.clone();
                     part.iter()
-                        .map(|&seed| run_episode(&mut env, &mut controller, seed))
+                        .map(|&seed| {
+                            run_episode_in(&mut env, &mut controller, seed, &mut conditions)
+                        })
                         .collect()
                 })
             })
