@@ -222,11 +222,13 @@ pub fn run_episode_in(
         let action = env.task().from_policy_action(&action.map(f64::from));
         let timer = std::time::Instant::now();
         let mut step = env.step(&action)?;
-        if let Some(knocker) = knocker.as_mut() {
-            if !step.truncated && knocker.after_step(env, &step.observation.achieved_goal) {
-                step.observation = env.observe();
-                step.is_success = step.observation.goal_distance() < crate::env::DISTANCE_THRESHOLD;
-            }
+        let knocked = !step.truncated
+            && knocker
+                .as_mut()
+                .is_some_and(|k| k.after_step(env, &step.observation.achieved_goal));
+        if knocked {
+            step.observation = env.observe();
+            step.is_success = step.observation.goal_distance() < crate::env::DISTANCE_THRESHOLD;
         }
         env_time_s += timer.elapsed().as_secs_f64();
         if step.is_success && first_success_step.is_none() {
