@@ -6,6 +6,7 @@
 //! Episodes run in [`rollout`]; over a controller link ([`link`]) they run in [`linked`],
 //! which [`parity`] and the fault sweeps ([`faults`]) build on.
 
+pub mod conditions;
 pub mod env;
 pub mod error;
 pub mod faults;

@@ -7,7 +7,8 @@
 use policy_core::arch::{Behaviour, Head};
 use policy_core::{Policy, PolicyState};
 
-use crate::env::{FetchEnv, InitialConditions, RewardKind, Step, Task};
+use crate::conditions::{KNOCK_EPISODE_STEPS, KnockPlan, Knocker, Perturbation, Profile, Sensor};
+use crate::env::{FetchEnv, InitialConditions, MAX_EPISODE_STEPS, RewardKind, Step, Task};
 use crate::error::SimError;
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 use crate::scene::Scene;
@@ -154,6 +155,47 @@ impl PartialEq for EpisodeResult {
     }
 }
 
+/// The conditions an episode runs under: a profile (what the policy sees, how the world
+/// behaves; [`crate::conditions`]) and a perturbation. One per controller, like the
+/// controller's own state; every draw is seeded by the episode seed.
+#[derive(Clone, Debug)]
+pub struct Conditions {
+    pub profile: Profile,
+    pub perturbation: Perturbation,
+    sensor: Sensor,
+}
+
+impl Conditions {
+    pub fn new(profile: Profile, perturbation: Perturbation, object: crate::Object) -> Self {
+        let sensor = Sensor::new(&profile, object.yaw_period());
+        Conditions {
+            profile,
+            perturbation,
+            sensor,
+        }
+    }
+
+    /// The simulator as it is: the true state, at once, nominal dynamics, no perturbation.
+    pub fn ideal(object: crate::Object) -> Self {
+        Conditions::new(Profile::ideal(), Perturbation::None, object)
+    }
+
+    /// Prepares `env` for the episode seeded `seed`: its dynamics, its length, the
+    /// sensor's calibration, and the knock (if any) to come.
+    fn begin(&mut self, env: &mut FetchEnv, seed: u64) -> Result<Option<Knocker>, SimError> {
+        env.set_dynamics(&self.profile.draw_dynamics(seed))?;
+        let knocker =
+            (self.perturbation == Perturbation::Knock).then(|| Knocker::new(KnockPlan::draw(seed)));
+        env.set_episode_steps(if knocker.is_some() {
+            KNOCK_EPISODE_STEPS
+        } else {
+            MAX_EPISODE_STEPS
+        });
+        self.sensor.begin_episode(seed);
+        Ok(knocker)
+    }
+}
+
 /// One side of an episode run by [`drive_episode`]: it picks every action and sees every
 /// step. Evaluation ([`Controller`]s), behaviour cloning and the choreographer's training
 /// rollouts are all agents, so the episode loop (reset, act, step, time, stop) is written
@@ -196,7 +238,8 @@ impl Agent for ControllerAgent<'_> {
     }
 }
 
-/// Runs one full episode (until truncation) from `seed`, `agent` acting.
+/// Runs one full episode (until truncation) from `seed`, `agent` acting, under ideal
+/// conditions.
 ///
 /// # Errors
 /// A simulator error, or the first error of `agent`.
@@ -205,18 +248,45 @@ pub fn drive_episode<A: Agent + ?Sized>(
     agent: &mut A,
     seed: u64,
 ) -> Result<EpisodeResult, A::Error> {
+    let mut ideal = Conditions::ideal(env.object());
+    drive_episode_in(env, agent, seed, &mut ideal)
+}
+
+/// [`drive_episode`] under `conditions`: the agent acts on what the profile's sensor
+/// reports; success, reward and the step it sees are the true state's. Under ideal
+/// conditions this is the plain loop, bit for bit.
+///
+/// # Errors
+/// A simulator error, or the first error of `agent`.
+pub fn drive_episode_in<A: Agent + ?Sized>(
+    env: &mut FetchEnv,
+    agent: &mut A,
+    seed: u64,
+    conditions: &mut Conditions,
+) -> Result<EpisodeResult, A::Error> {
     let timer = std::time::Instant::now();
+    let mut knocker = conditions.begin(env, seed)?;
     env.reseed(seed);
     let initial = env.sample_initial_conditions();
     let mut observation = env.reset_to(&initial)?;
     let mut env_time_s = timer.elapsed().as_secs_f64();
     let mut first_success_step = None;
     loop {
-        let input = observation.policy_input();
+        let input = conditions
+            .sensor
+            .observe(&observation.observation, &observation.desired_goal);
         let action = agent.act(&input)?;
         let action = env.task().from_policy_action(&action.map(f64::from));
         let timer = std::time::Instant::now();
-        let step = env.step(&action)?;
+        let mut step = env.step(&action)?;
+        let knocked = !step.truncated
+            && knocker
+                .as_mut()
+                .is_some_and(|k| k.after_step(env, &step.observation.achieved_goal));
+        if knocked {
+            step.observation = env.observe();
+            step.is_success = step.observation.goal_distance() < crate::env::DISTANCE_THRESHOLD;
+        }
         env_time_s += timer.elapsed().as_secs_f64();
         if step.is_success && first_success_step.is_none() {
             first_success_step = Some(env.steps());
@@ -250,6 +320,20 @@ pub fn run_episode(
     drive_episode(env, &mut ControllerAgent(controller), seed)
 }
 
+/// [`run_episode`] under `conditions`.
+///
+/// # Errors
+/// A simulator error (reset, dynamics or step).
+pub fn run_episode_in(
+    env: &mut FetchEnv,
+    controller: &mut dyn Controller,
+    seed: u64,
+    conditions: &mut Conditions,
+) -> Result<EpisodeResult, SimError> {
+    controller.reset();
+    drive_episode_in(env, &mut ControllerAgent(controller), seed, conditions)
+}
+
 /// Runs one episode per seed on `threads` threads, each with its own environment over the
 /// shared scene and its own controller from `make_controller`. Results are in seed order.
 ///
@@ -266,6 +350,27 @@ where
     C: Controller,
     F: Fn() -> C + Sync,
 {
+    let ideal = Conditions::ideal(scene.object());
+    run_episodes_in(scene, task, seeds, threads, make_controller, &ideal)
+}
+
+/// [`run_episodes`] under `conditions` (each thread gets its own copy). Every draw of the
+/// conditions is seeded by the episode seed, so results do not depend on the thread count.
+///
+/// # Errors
+/// The first simulator error of any thread, or [`SimError::WorkerPanicked`].
+pub fn run_episodes_in<C, F>(
+    scene: &Scene,
+    task: Task,
+    seeds: &[u64],
+    threads: usize,
+    make_controller: F,
+    conditions: &Conditions,
+) -> Result<Vec<EpisodeResult>, SimError>
+where
+    C: Controller,
+    F: Fn() -> C + Sync,
+{
     let threads = threads.clamp(1, seeds.len().max(1));
     let chunk = seeds.len().div_ceil(threads).max(1);
     let results: Vec<Result<Vec<EpisodeResult>, SimError>> = std::thread::scope(|s| {
@@ -276,8 +381,11 @@ where
                 s.spawn(move || {
                     let mut env = FetchEnv::new(scene, task, RewardKind::Sparse)?;
                     let mut controller = make_controller();
+                    let mut conditions = conditions.clone();
                     part.iter()
-                        .map(|&seed| run_episode(&mut env, &mut controller, seed))
+                        .map(|&seed| {
+                            run_episode_in(&mut env, &mut controller, seed, &mut conditions)
+                        })
                         .collect()
                 })
             })
