@@ -7,7 +7,8 @@
 use std::path::PathBuf;
 
 use policy_core::{Policy, PolicyState};
-use sim_harness::faults::{self, Faults, RunConfig};
+use sim_harness::linked::{self, Faults, RunConfig};
+use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::link::{ControllerSpec, LinkError, LinkOptions};
 use sim_harness::parity::{self, ParityConfig, Thresholds};
 use sim_harness::{Object, Task};
@@ -62,9 +63,9 @@ fn handshake_reports_the_blob_in_flash_and_refuses_another() {
 fn closed_loop_over_the_emulated_uart_is_bit_exact_and_at_parity() {
     let (int8, f32) = (blob("deployed-int8.blob"), blob("deployed-f32.blob"));
     let scene = common::scene(Object::Cube);
-    let seeds = faults::episode_seeds(7, 20);
+    let seeds = harness_episode_seeds(7, 20);
     let controller = qemu();
-    let run = faults::run_linked(
+    let run = linked::run_linked(
         &RunConfig {
             scene,
             task: Task::Rotated,
