@@ -7,10 +7,10 @@
 use std::path::PathBuf;
 
 use policy_core::{Policy, PolicyState};
-use sim_harness::linked::{self, Faults, RunConfig};
-use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::link::{ControllerSpec, LinkError, LinkOptions};
+use sim_harness::linked::{self, Faults, RunConfig};
 use sim_harness::parity::{self, ParityConfig, Thresholds};
+use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Task};
 
 mod common;
