@@ -14,3 +14,5 @@ pub mod progress;
 pub mod resume;
 pub mod run;
 pub mod stats;
+
+pub mod sweep;

@@ -141,6 +141,25 @@ enum Command {
         #[arg(long, default_value = "auto")]
         sequencing: String,
     },
+    /// `trainer all` on each seed of a range (one run directory each, resumable), then
+    /// sweep.csv, sweep.md and sweep.svg of what each seed shipped.
+    Sweep {
+        /// Seeds, both ends included: `1..10`.
+        #[arg(long)]
+        seeds: trainer::sweep::SeedRange,
+        /// Seeds trained at once (each with one thread).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        #[arg(long, default_value = "runs/sweep")]
+        out: PathBuf,
+        /// Episodes of each run's expert-sequenced heads evaluation.
+        #[arg(long, default_value_t = 1000)]
+        heads_episodes: usize,
+        /// Options for every `trainer all`, after `--` (not --seed, --threads, --run-dir,
+        /// --resume: the sweep sets those).
+        #[arg(last = true)]
+        trainer_args: Vec<String>,
+    },
     /// Run the hand-engineered expert and report its success rate.
     Expert {
         #[command(flatten)]
@@ -228,6 +247,27 @@ fn print_report(
     if let Some(path) = out {
         let json = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
         atomic_file::write(path, format!("{json}\n").as_bytes()).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// `trainer sweep`: prints the table; fails (after writing every report) when a seed did.
+fn sweep(config: trainer::sweep::SweepConfig) -> Result<(), String> {
+    let rows = trainer::sweep::sweep(&config).map_err(|e| e.to_string())?;
+    let table = std::fs::read_to_string(config.out.join("sweep.md"))
+        .map_err(|e| format!("{}: {e}", config.out.join("sweep.md").display()))?;
+    println!("{table}");
+    let failed = rows
+        .iter()
+        .filter(|r| r.status != trainer::sweep::Status::Ok)
+        .count();
+    eprintln!(
+        "{} seeds; sweep.csv, sweep.md and sweep.svg in {}",
+        rows.len(),
+        config.out.display()
+    );
+    if failed > 0 {
+        return Err(format!("{failed} of {} seeds failed (see sweep.md)", rows.len()));
     }
     Ok(())
 }
@@ -329,6 +369,20 @@ fn run(cli: Cli) -> Result<(), String> {
             print_report(&blob.display().to_string(), &report, common.out.as_deref())?;
             Ok(())
         }
+        Command::Sweep {
+            seeds,
+            jobs,
+            out,
+            heads_episodes,
+            trainer_args,
+        } => sweep(trainer::sweep::SweepConfig {
+            seeds,
+            jobs,
+            out,
+            trainer_args,
+            heads_episodes,
+            exe: std::env::current_exe().map_err(|e| format!("the trainer executable: {e}"))?,
+        }),
         Command::Expert {
             common,
             episodes,

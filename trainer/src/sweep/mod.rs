@@ -1,0 +1,456 @@
+//! `trainer sweep`: the whole pipeline (`trainer all`) on a range of seeds, one run
+//! directory each, then a table and a plot of what every seed shipped.
+//!
+//! Each seed runs as a child process of the trainer's own executable with `--threads 1`
+//! (bit-reproducible, and `--jobs` children share the cores), so a seed that fails or
+//! crashes cannot take the others down. The sweep keeps no state of its own: every row is
+//! read back from its run directory, so a killed sweep started again skips the seeds whose
+//! `summary.json` is complete and resumes a partial one with `--resume`.
+
+mod chart;
+mod table;
+
+use std::fs::OpenOptions;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use serde::Deserialize;
+
+pub use table::{Action, Row, Status};
+
+/// An inclusive range of run seeds, written `A..B` (or `A..=B`, or one seed `A`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SeedRange {
+    pub first: u64,
+    pub last: u64,
+}
+
+impl SeedRange {
+    pub fn seeds(self) -> impl Iterator<Item = u64> {
+        self.first..=self.last
+    }
+}
+
+impl std::str::FromStr for SeedRange {
+    type Err = SweepError;
+    fn from_str(s: &str) -> Result<Self, SweepError> {
+        let bad = || SweepError::BadSeeds(s.to_string());
+        let (first, last) = match s.split_once("..") {
+            Some((a, b)) => (a, b.strip_prefix('=').unwrap_or(b)),
+            None => (s, s),
+        };
+        let first: u64 = first.trim().parse().map_err(|_| bad())?;
+        let last: u64 = last.trim().parse().map_err(|_| bad())?;
+        if first > last {
+            return Err(bad());
+        }
+        Ok(SeedRange { first, last })
+    }
+}
+
+/// What a sweep runs and where.
+#[derive(Clone, Debug)]
+pub struct SweepConfig {
+    pub seeds: SeedRange,
+    /// Children at once.
+    pub jobs: usize,
+    /// Sweep directory: `seed-N/` run directories, `logs/`, `sweep.csv`, `sweep.md`,
+    /// `sweep.svg`.
+    pub out: PathBuf,
+    /// Options passed to every `trainer all` (not the ones the sweep sets per seed).
+    pub trainer_args: Vec<String>,
+    /// Episodes of the expert-sequenced evaluation of each run's heads.
+    pub heads_episodes: usize,
+    /// The trainer executable the children run (normally `std::env::current_exe()`).
+    pub exe: PathBuf,
+}
+
+/// Options the sweep sets itself for each seed.
+const RESERVED: [&str; 4] = ["--seed", "--threads", "--run-dir", "--resume"];
+
+/// Where each seed's expert-sequenced heads evaluation is written.
+pub const HEADS_FILE: &str = "heads-expert.json";
+
+/// Why a sweep could not run or could not write its reports (a failing seed is not one:
+/// it is recorded in its row).
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("--seeds `{0}`: expected A..B with A ≤ B (both included), e.g. 1..10")]
+    BadSeeds(String),
+    #[error("`{0}` is set by the sweep for each seed; remove it from the options after `--`")]
+    ReservedOption(String),
+    #[error("--jobs must be at least 1")]
+    NoJobs,
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Write(#[from] atomic_file::Error),
+    #[error("{}: {message}", path.display())]
+    Report { path: PathBuf, message: String },
+}
+
+/// Why one seed has no complete row (recorded in `sweep.csv`, the sweep goes on).
+#[derive(Debug, thiserror::Error)]
+pub enum SeedError {
+    #[error("could not start {}: {source}", exe.display())]
+    Spawn {
+        exe: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("`trainer {command}` failed ({status}): {last_line} (log: {})", log.display())]
+    Failed {
+        command: String,
+        status: String,
+        last_line: String,
+        log: PathBuf,
+    },
+    #[error("{}: {message}", path.display())]
+    Unreadable { path: PathBuf, message: String },
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// The part of a run's `summary.json` the sweep reports.
+#[derive(Clone, Debug, Deserialize)]
+pub struct RunSummary {
+    pub task: String,
+    pub object: String,
+    pub strategy: String,
+    pub train_episodes_total: usize,
+    pub train_episodes_by_stage: StageCounts,
+    pub eval_episodes: usize,
+    pub eval_success_rate: f64,
+    pub eval_ci95: [f64; 2],
+    pub eval_success_rate_int8: f64,
+    pub wall_clock_s: f64,
+    /// The run's own expert-sequenced heads figure and its episode count, when the run
+    /// records one; the sweep measures it itself when this is missing or smaller than
+    /// [`SweepConfig::heads_episodes`].
+    #[serde(default)]
+    pub behaviours_expert_sequenced_success: Option<f64>,
+    #[serde(default)]
+    pub behaviours_expert_sequenced_episodes: Option<usize>,
+}
+
+#[derive(Clone, Debug, Default, Deserialize)]
+pub struct StageCounts {
+    pub approach: usize,
+    pub grasp: usize,
+    pub retract: usize,
+    pub end_to_end: usize,
+    pub choreographer: usize,
+}
+
+/// The part of `trainer eval --out` the sweep reads back.
+#[derive(Clone, Debug, Deserialize)]
+pub struct HeadsReport {
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub ci95: [f64; 2],
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, SeedError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SeedError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|e| SeedError::Unreadable {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Checks the configuration before any seed runs.
+fn validate(config: &SweepConfig) -> Result<(), SweepError> {
+    if config.jobs == 0 {
+        return Err(SweepError::NoJobs);
+    }
+    for arg in &config.trainer_args {
+        let name = arg.split('=').next().unwrap_or(arg);
+        if RESERVED.contains(&name) {
+            return Err(SweepError::ReservedOption(name.to_string()));
+        }
+    }
+    Ok(())
+}
+
+/// Runs every seed of the sweep (`jobs` at once), rewriting `sweep.csv`, `sweep.md` and
+/// `sweep.svg` after each one, and returns the rows in seed order.
+///
+/// # Errors
+/// [`SweepError`] when the configuration is invalid or the sweep directory or its reports
+/// cannot be written. A seed that fails does not stop the sweep; its row says why.
+pub fn sweep(config: &SweepConfig) -> Result<Vec<Row>, SweepError> {
+    validate(config)?;
+    let logs = config.out.join("logs");
+    std::fs::create_dir_all(&logs).map_err(|source| SweepError::Io {
+        path: logs.clone(),
+        source,
+    })?;
+    let seeds: Vec<u64> = config.seeds.seeds().collect();
+    let rows = Mutex::new(seeds.iter().map(|&s| Row::pending(s)).collect::<Vec<_>>());
+    let next = AtomicUsize::new(0);
+    let report_error: Mutex<Option<SweepError>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..config.jobs.min(seeds.len()) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(&seed) = seeds.get(i) else { break };
+                    let row = run_seed(config, seed);
+                    let Ok(mut rows) = rows.lock() else { break };
+                    rows[i] = row;
+                    if let Err(e) = write_reports(&config.out, &rows)
+                        && let Ok(mut slot) = report_error.lock()
+                    {
+                        slot.get_or_insert(e);
+                    }
+                }
+            });
+        }
+    });
+    let rows = rows.into_inner().unwrap_or_default();
+    if let Some(e) = report_error.into_inner().ok().flatten() {
+        return Err(e);
+    }
+    write_reports(&config.out, &rows)?;
+    Ok(rows)
+}
+
+/// `sweep.csv`, `sweep.md` and `sweep.svg` of `rows`, each written atomically.
+fn write_reports(out: &Path, rows: &[Row]) -> Result<(), SweepError> {
+    let csv_path = out.join("sweep.csv");
+    let csv = table::csv(rows).map_err(|message| SweepError::Report {
+        path: csv_path.clone(),
+        message,
+    })?;
+    atomic_file::write(&csv_path, &csv)?;
+    atomic_file::write(&out.join("sweep.md"), table::markdown(rows).as_bytes())?;
+    let svg_path = out.join("sweep.svg");
+    let svg = chart::svg(rows).map_err(|message| SweepError::Report {
+        path: svg_path.clone(),
+        message,
+    })?;
+    atomic_file::write(&svg_path, svg.as_bytes())?;
+    Ok(())
+}
+
+/// Trains (or resumes, or skips) one seed, evaluates its heads, and returns its row.
+fn run_seed(config: &SweepConfig, seed: u64) -> Row {
+    let dir = config.out.join(format!("seed-{seed}"));
+    let log = config.out.join("logs").join(format!("seed-{seed}.log"));
+    let summary_path = dir.join("summary.json");
+    let mut row = Row::pending(seed);
+    let summary = match read_json::<RunSummary>(&summary_path) {
+        Ok(summary) => {
+            row.action = Action::Skipped;
+            Ok(summary)
+        }
+        Err(_) => {
+            let resume = dir.join(crate::resume::FILE).exists();
+            row.action = if resume {
+                Action::Resumed
+            } else {
+                Action::Trained
+            };
+            train(config, seed, &dir, &log, resume).and_then(|()| read_json(&summary_path))
+        }
+    };
+    let summary = match summary {
+        Ok(summary) => summary,
+        Err(e) => return row.failed(&e),
+    };
+    row.fill_from_summary(&summary);
+    match heads(config, seed, &dir, &log, &summary) {
+        Ok(Some(heads)) => row.fill_heads(&heads),
+        Ok(None) => {}
+        Err(e) => return row.failed(&e),
+    }
+    row.status = Status::Ok;
+    row
+}
+
+/// `trainer all` for one seed in `dir`.
+fn train(
+    config: &SweepConfig,
+    seed: u64,
+    dir: &Path,
+    log: &Path,
+    resume: bool,
+) -> Result<(), SeedError> {
+    let mut args: Vec<String> = vec![
+        "all".into(),
+        "--seed".into(),
+        seed.to_string(),
+        "--threads".into(),
+        "1".into(),
+        "--run-dir".into(),
+        dir.display().to_string(),
+    ];
+    if resume {
+        args.push("--resume".into());
+    }
+    args.extend(config.trainer_args.iter().cloned());
+    run_child(&config.exe, &args, log)
+}
+
+/// The heads' expert-sequenced success: from the run's summary when it measured it on
+/// enough episodes, from an earlier sweep's `heads-expert.json`, or measured now with
+/// `trainer eval --sequencing expert`. `None` for end-to-end runs, which have no heads.
+fn heads(
+    config: &SweepConfig,
+    seed: u64,
+    dir: &Path,
+    log: &Path,
+    summary: &RunSummary,
+) -> Result<Option<HeadsReport>, SeedError> {
+    if summary.strategy == "end-to-end" {
+        return Ok(None);
+    }
+    if let (Some(rate), Some(n)) = (
+        summary.behaviours_expert_sequenced_success,
+        summary.behaviours_expert_sequenced_episodes,
+    ) && n >= config.heads_episodes
+    {
+        let ok = (rate * n as f64).round() as usize;
+        return Ok(Some(HeadsReport {
+            episodes: n,
+            success_rate: rate,
+            ci95: crate::stats::wilson95(ok, n),
+        }));
+    }
+    let path = dir.join(HEADS_FILE);
+    if let Ok(report) = read_json::<HeadsReport>(&path)
+        && report.episodes == config.heads_episodes
+    {
+        return Ok(Some(report));
+    }
+    let checkpoint = dir.join("checkpoints/policy.safetensors");
+    let args: Vec<String> = [
+        "eval",
+        "--checkpoint",
+        &checkpoint.display().to_string(),
+        "--sequencing",
+        "expert",
+        "--episodes",
+        &config.heads_episodes.to_string(),
+        "--task",
+        &summary.task,
+        "--object",
+        &summary.object,
+        "--seed",
+        &seed.to_string(),
+        "--threads",
+        "1",
+        "--out",
+        &path.display().to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    run_child(&config.exe, &args, log)?;
+    read_json(&path).map(Some)
+}
+
+/// Runs `exe args`, appending its output to `log`; a non-zero exit is an error carrying
+/// the log's last line (the child's own error message).
+fn run_child(exe: &Path, args: &[String], log: &Path) -> Result<(), SeedError> {
+    let io = |source| SeedError::Io {
+        path: log.to_path_buf(),
+        source,
+    };
+    let mut file = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log)
+        .map_err(io)?;
+    writeln!(file, "$ trainer {}", args.join(" ")).map_err(io)?;
+    let stderr = file.try_clone().map_err(io)?;
+    let mut command = Command::new(exe);
+    command
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(file)
+        .stderr(stderr);
+    // candle's tiny matrix products are fastest single-threaded, and the cores belong to
+    // the other jobs.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        command.env("RAYON_NUM_THREADS", "1");
+    }
+    let status = command
+        .status()
+        .map_err(|source| SeedError::Spawn {
+            exe: exe.to_path_buf(),
+            source,
+        })?;
+    if status.success() {
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    let last_line = text
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("")
+        .to_string();
+    Err(SeedError::Failed {
+        command: args.first().cloned().unwrap_or_default(),
+        status: status.to_string(),
+        last_line,
+        log: log.to_path_buf(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seed_ranges_parse_inclusively_and_refuse_nonsense() {
+        let r: SeedRange = "1..10".parse().expect("1..10");
+        assert_eq!(r.seeds().count(), 10);
+        assert_eq!("3..=5".parse::<SeedRange>().expect("3..=5").seeds().count(), 3);
+        assert_eq!("7".parse::<SeedRange>().expect("7").seeds().collect::<Vec<_>>(), [7]);
+        for bad in ["5..3", "a..b", "1..", "", "1...3"] {
+            assert!(bad.parse::<SeedRange>().is_err(), "{bad} accepted");
+        }
+    }
+
+    #[test]
+    fn options_the_sweep_sets_are_refused_after_the_separator() {
+        let config = |args: &[&str]| SweepConfig {
+            seeds: SeedRange { first: 1, last: 1 },
+            jobs: 1,
+            out: PathBuf::from("unused"),
+            trainer_args: args.iter().map(|s| s.to_string()).collect(),
+            heads_episodes: 10,
+            exe: PathBuf::from("unused"),
+        };
+        assert!(validate(&config(&["--reward", "sparse"])).is_ok());
+        for reserved in ["--seed", "--threads=2", "--run-dir", "--resume"] {
+            assert!(
+                matches!(
+                    validate(&config(&[reserved, "3"])),
+                    Err(SweepError::ReservedOption(_))
+                ),
+                "{reserved} accepted"
+            );
+        }
+        assert!(matches!(
+            validate(&SweepConfig {
+                jobs: 0,
+                ..config(&[])
+            }),
+            Err(SweepError::NoJobs)
+        ));
+    }
+}

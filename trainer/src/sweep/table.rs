@@ -1,0 +1,273 @@
+//! One row per seed: `sweep.csv` (every figure, for scripts) and `sweep.md` (the table with
+//! min / median / max rows, for people).
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use super::{HeadsReport, RunSummary};
+use crate::stats::wilson95;
+
+/// Whether a seed's row is complete.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Not run yet (only in reports written while the sweep is going).
+    Pending,
+    Ok,
+    Failed,
+}
+
+/// What this sweep did for the seed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Action {
+    None,
+    /// A fresh `trainer all`.
+    Trained,
+    /// `trainer all --resume` on a partial run directory.
+    Resumed,
+    /// The run directory already had a complete `summary.json`.
+    Skipped,
+}
+
+/// One seed's figures (the columns of `sweep.csv`; rates in [0, 1]).
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub seed: u64,
+    pub status: Status,
+    pub action: Action,
+    pub episodes_approach: Option<usize>,
+    pub episodes_grasp: Option<usize>,
+    pub episodes_retract: Option<usize>,
+    pub episodes_end_to_end: Option<usize>,
+    pub episodes_choreographer: Option<usize>,
+    pub episodes_total: Option<usize>,
+    pub heads_expert_success: Option<f64>,
+    pub heads_expert_ci_low: Option<f64>,
+    pub heads_expert_ci_high: Option<f64>,
+    pub heads_expert_episodes: Option<usize>,
+    pub f32_success: Option<f64>,
+    pub f32_ci_low: Option<f64>,
+    pub f32_ci_high: Option<f64>,
+    pub int8_success: Option<f64>,
+    pub int8_ci_low: Option<f64>,
+    pub int8_ci_high: Option<f64>,
+    pub eval_episodes: Option<usize>,
+    pub wall_clock_s: Option<f64>,
+    pub error: String,
+}
+
+impl Row {
+    pub fn pending(seed: u64) -> Row {
+        Row {
+            seed,
+            status: Status::Pending,
+            action: Action::None,
+            episodes_approach: None,
+            episodes_grasp: None,
+            episodes_retract: None,
+            episodes_end_to_end: None,
+            episodes_choreographer: None,
+            episodes_total: None,
+            heads_expert_success: None,
+            heads_expert_ci_low: None,
+            heads_expert_ci_high: None,
+            heads_expert_episodes: None,
+            f32_success: None,
+            f32_ci_low: None,
+            f32_ci_high: None,
+            int8_success: None,
+            int8_ci_low: None,
+            int8_ci_high: None,
+            eval_episodes: None,
+            wall_clock_s: None,
+            error: String::new(),
+        }
+    }
+
+    /// The row marked failed with `error`'s message (figures gathered so far are kept).
+    pub fn failed(mut self, error: &dyn std::error::Error) -> Row {
+        self.status = Status::Failed;
+        self.error = error.to_string();
+        self
+    }
+
+    pub fn fill_from_summary(&mut self, s: &RunSummary) {
+        let stages = &s.train_episodes_by_stage;
+        self.episodes_approach = Some(stages.approach);
+        self.episodes_grasp = Some(stages.grasp);
+        self.episodes_retract = Some(stages.retract);
+        self.episodes_end_to_end = Some(stages.end_to_end);
+        self.episodes_choreographer = Some(stages.choreographer);
+        self.episodes_total = Some(s.train_episodes_total);
+        self.f32_success = Some(s.eval_success_rate);
+        self.f32_ci_low = Some(s.eval_ci95[0]);
+        self.f32_ci_high = Some(s.eval_ci95[1]);
+        self.int8_success = Some(s.eval_success_rate_int8);
+        // summary.json gives the int8 rate only; its interval is over the same episodes.
+        let ok = (s.eval_success_rate_int8 * s.eval_episodes as f64).round() as usize;
+        let [lo, hi] = wilson95(ok, s.eval_episodes);
+        self.int8_ci_low = Some(lo);
+        self.int8_ci_high = Some(hi);
+        self.eval_episodes = Some(s.eval_episodes);
+        self.wall_clock_s = Some(s.wall_clock_s);
+    }
+
+    pub fn fill_heads(&mut self, h: &HeadsReport) {
+        self.heads_expert_success = Some(h.success_rate);
+        self.heads_expert_ci_low = Some(h.ci95[0]);
+        self.heads_expert_ci_high = Some(h.ci95[1]);
+        self.heads_expert_episodes = Some(h.episodes);
+    }
+}
+
+/// `sweep.csv`: a header and one record per row.
+pub fn csv(rows: &[Row]) -> Result<Vec<u8>, String> {
+    let mut writer = ::csv::Writer::from_writer(Vec::new());
+    for row in rows {
+        writer.serialize(row).map_err(|e| e.to_string())?;
+    }
+    writer.into_inner().map_err(|e| e.to_string())
+}
+
+/// Median of `values` (mean of the middle two for an even count); `None` when empty.
+pub fn median(values: &[f64]) -> Option<f64> {
+    let mut v: Vec<f64> = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some((v[n / 2 - 1] + v[n / 2]) / 2.0),
+    }
+}
+
+fn percent(x: Option<f64>) -> String {
+    x.map_or("–".into(), |x| format!("{:.1} %", 100.0 * x))
+}
+
+fn with_ci(x: Option<f64>, lo: Option<f64>, hi: Option<f64>) -> String {
+    match (x, lo, hi) {
+        (Some(x), Some(lo), Some(hi)) => format!(
+            "{:.1} % ({:.1}–{:.1})",
+            100.0 * x,
+            100.0 * lo,
+            100.0 * hi
+        ),
+        _ => percent(x),
+    }
+}
+
+fn count(x: Option<usize>) -> String {
+    x.map_or("–".into(), |x| x.to_string())
+}
+
+/// The columns summarised by the min / median / max rows: (extract, format).
+type Column = (fn(&Row) -> Option<f64>, fn(f64) -> String);
+
+const SUMMARISED: [Column; 5] = [
+    (|r| r.episodes_total.map(|x| x as f64), |x| format!("{x:.0}")),
+    (|r| r.heads_expert_success, |x| percent(Some(x))),
+    (|r| r.f32_success, |x| percent(Some(x))),
+    (|r| r.int8_success, |x| percent(Some(x))),
+    (|r| r.wall_clock_s, |x| format!("{x:.0} s")),
+];
+
+/// `sweep.md`: one line per seed, then min / median / max over the completed seeds, then
+/// the failed seeds' errors.
+pub fn markdown(rows: &[Row]) -> String {
+    let mut md = String::from(
+        "| seed | training episodes (approach / grasp / retract / choreographer) | total \
+         | heads, expert-sequenced (95 % CI) | f32 (95 % CI) | int8 (95 % CI) | wall clock |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let stages = match (r.episodes_approach, r.episodes_choreographer) {
+            (Some(_), Some(_)) => format!(
+                "{} / {} / {} / {}",
+                count(r.episodes_approach),
+                count(r.episodes_grasp),
+                count(r.episodes_retract),
+                count(r.episodes_choreographer)
+            ),
+            _ => format!("{:?}", r.status).to_lowercase(),
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {stages} | {} | {} | {} | {} | {} |",
+            r.seed,
+            count(r.episodes_total),
+            with_ci(
+                r.heads_expert_success,
+                r.heads_expert_ci_low,
+                r.heads_expert_ci_high
+            ),
+            with_ci(r.f32_success, r.f32_ci_low, r.f32_ci_high),
+            with_ci(r.int8_success, r.int8_ci_low, r.int8_ci_high),
+            r.wall_clock_s.map_or("–".into(), |s| format!("{s:.0} s")),
+        );
+    }
+    let done: Vec<&Row> = rows.iter().filter(|r| r.status == Status::Ok).collect();
+    for (name, pick) in [
+        ("min", (|v: &[f64]| v.iter().copied().reduce(f64::min)) as fn(&[f64]) -> _),
+        ("median", median),
+        ("max", |v: &[f64]| v.iter().copied().reduce(f64::max)),
+    ] {
+        let cells: Vec<String> = SUMMARISED
+            .iter()
+            .map(|(get, fmt)| {
+                let values: Vec<f64> = done.iter().filter_map(|r| get(r)).collect();
+                pick(&values).map_or("–".into(), fmt)
+            })
+            .collect();
+        let _ = writeln!(
+            md,
+            "| **{name}** | | {} | {} | {} | {} | {} |",
+            cells[0], cells[1], cells[2], cells[3], cells[4]
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\n{} of {} seeds complete (min / median / max over those).",
+        done.len(),
+        rows.len()
+    );
+    for r in rows.iter().filter(|r| r.status == Status::Failed) {
+        let _ = writeln!(md, "- seed {} failed: {}", r.seed, r.error.replace('\n', " "));
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&[]), None);
+    }
+
+    #[test]
+    fn failed_and_pending_rows_are_listed_but_not_summarised() {
+        let mut ok = Row::pending(1);
+        ok.status = Status::Ok;
+        ok.f32_success = Some(0.97);
+        ok.episodes_total = Some(600);
+        let mut failed = Row::pending(2);
+        failed.status = Status::Failed;
+        failed.error = "boom".into();
+        failed.f32_success = Some(0.1);
+        let md = markdown(&[ok, failed, Row::pending(3)]);
+        assert_eq!(md.matches("\n| 1 |").count() + md.matches("\n| 2 |").count(), 2);
+        assert!(md.contains("| 3 | pending |"), "{md}");
+        assert!(md.contains("| **min** | | 600 | – | 97.0 % |"), "{md}");
+        assert!(md.contains("seed 2 failed: boom"), "{md}");
+        assert!(md.contains("1 of 3 seeds complete"), "{md}");
+        let csv = String::from_utf8(csv(&[Row::pending(4)]).expect("csv")).expect("utf-8");
+        assert!(csv.starts_with("seed,status,action,"), "{csv}");
+        assert!(csv.lines().nth(1).expect("a record").starts_with("4,pending,none,"));
+    }
+}
