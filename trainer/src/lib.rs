@@ -14,5 +14,5 @@ pub mod progress;
 pub mod resume;
 pub mod run;
 pub mod stats;
-
+pub mod stopping;
 pub mod sweep;

@@ -1,0 +1,276 @@
+//! The statistics of an honest stopping rule: stop a stage only when a deterministic
+//! evaluation shows, at a stated confidence, that its success rate meets the threshold.
+//!
+//! The bound is the one-sided **Clopper–Pearson** ("exact") lower confidence bound. It is
+//! chosen over Wilson's because its coverage is guaranteed at every true rate: Wilson's
+//! interval is shorter but its coverage falls below the nominal level for rates near 1,
+//! which is exactly where a 99 % threshold lives (for 100 successes out of 100, Wilson's
+//! one-sided 95 % bound is 97.4 %, Clopper–Pearson's 97.05 %). A rule that is to say
+//! "the target is met" should err on the side of training longer.
+//!
+//! The guarantee holds per evaluation. A training loop that checks after every periodic
+//! evaluation gets many chances to pass by luck; [`StoppingRule::for_looks`] spreads the
+//! error over the planned number of checks (Bonferroni).
+
+/// Invalid inputs to the bound or the rule.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum StoppingError {
+    #[error("threshold {0} is not a rate strictly between 0 and 1")]
+    Threshold(f64),
+    #[error("confidence {0} is not strictly between 0 and 1")]
+    Confidence(f64),
+    #[error("{successes} successes out of {episodes} episodes")]
+    Count { successes: usize, episodes: usize },
+    #[error("the number of looks must be at least 1")]
+    NoLooks,
+    #[error(
+        "no evaluation of up to {limit} episodes with {failures} failures supports {threshold}"
+    )]
+    Unreachable {
+        threshold: f64,
+        failures: usize,
+        limit: usize,
+    },
+}
+
+/// ln P(X ≥ successes) for X ~ Binomial(episodes, p), 0 < p < 1: the log of the sum over
+/// j = 0..=failures of C(n, j) (1 − p)^j p^(n − j), summed in log space so that large n
+/// cannot underflow.
+fn ln_upper_tail(successes: usize, episodes: usize, p: f64) -> f64 {
+    let n = episodes as f64;
+    let (ln_p, ln_q) = (p.ln(), (1.0 - p).ln());
+    let mut ln_choose = 0.0;
+    let mut terms = Vec::with_capacity(episodes - successes + 1);
+    for j in 0..=(episodes - successes) {
+        let jf = j as f64;
+        terms.push(ln_choose + jf * ln_q + (n - jf) * ln_p);
+        ln_choose += (n - jf).ln() - (jf + 1.0).ln();
+    }
+    let max = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    max + terms.iter().map(|t| (t - max).exp()).sum::<f64>().ln()
+}
+
+/// One-sided Clopper–Pearson lower bound at `confidence` for `successes` out of
+/// `episodes`: the rate p at which seeing `successes` or more has probability
+/// 1 − `confidence`. No episodes give 0.
+///
+/// # Errors
+/// [`StoppingError`] when `confidence` is not in (0, 1) or `successes > episodes`.
+pub fn clopper_pearson_lower(
+    successes: usize,
+    episodes: usize,
+    confidence: f64,
+) -> Result<f64, StoppingError> {
+    if !(confidence > 0.0 && confidence < 1.0) {
+        return Err(StoppingError::Confidence(confidence));
+    }
+    if successes > episodes {
+        return Err(StoppingError::Count {
+            successes,
+            episodes,
+        });
+    }
+    let alpha = 1.0 - confidence;
+    if successes == 0 {
+        return Ok(0.0);
+    }
+    if successes == episodes {
+        // P(X = n) = p^n = alpha.
+        return Ok(alpha.powf(1.0 / episodes as f64));
+    }
+    // P(X ≥ successes) rises with p: bisect for the p where it equals alpha.
+    let ln_alpha = alpha.ln();
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if ln_upper_tail(successes, episodes, mid) < ln_alpha {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(lo)
+}
+
+/// The evaluations no rule needs to look beyond (a threshold this close to 1 is refused).
+const EPISODE_LIMIT: usize = 1 << 32;
+
+/// The smallest evaluation with exactly `failures` failures whose Clopper–Pearson lower
+/// bound at `confidence` reaches `threshold` (with no failures: 299 episodes for 99 % at
+/// 95 % confidence).
+///
+/// # Errors
+/// [`StoppingError`] for a threshold or confidence outside (0, 1), or a threshold so close
+/// to 1 that no evaluation of up to 2³² episodes supports it.
+pub fn min_episodes(
+    threshold: f64,
+    failures: usize,
+    confidence: f64,
+) -> Result<usize, StoppingError> {
+    if !(threshold > 0.0 && threshold < 1.0) {
+        return Err(StoppingError::Threshold(threshold));
+    }
+    let supports = |n: usize| -> Result<bool, StoppingError> {
+        Ok(clopper_pearson_lower(n - failures, n, confidence)? >= threshold)
+    };
+    if failures == 0 {
+        // Closed form (alpha^(1/n) ≥ t ⇔ n ≥ ln alpha / ln t), checked against the bound
+        // itself in case rounding put the boundary one off.
+        let guess = ((1.0 - confidence).ln() / threshold.ln()).ceil().max(1.0) as usize;
+        let mut n = guess.saturating_sub(1).max(1);
+        while !supports(n)? {
+            n += 1;
+        }
+        return Ok(n);
+    }
+    // The bound rises with n at fixed failures: double, then bisect.
+    let (mut lo, mut hi) = (failures + 1, failures + 2);
+    while !supports(hi)? {
+        if hi >= EPISODE_LIMIT {
+            return Err(StoppingError::Unreachable {
+                threshold,
+                failures,
+                limit: EPISODE_LIMIT,
+            });
+        }
+        lo = hi;
+        hi *= 2;
+    }
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if supports(mid)? {
+            hi = mid;
+        } else {
+            lo = mid + 1;
+        }
+    }
+    Ok(lo)
+}
+
+/// "Stop when the evidence shows the success rate is at least `threshold`, at
+/// `confidence`."
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StoppingRule {
+    pub threshold: f64,
+    /// Confidence of one check (after any correction for repeated looks).
+    pub confidence: f64,
+}
+
+/// What justified a stop: the evaluation and its lower bound.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Evidence {
+    pub successes: usize,
+    pub episodes: usize,
+    pub lower_bound: f64,
+}
+
+/// Why a rule did not stop.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    #[error(
+        "{episodes} episodes cannot support {threshold} at {confidence} confidence even \
+         with no failure: at least {needed} are needed"
+    )]
+    TooFewEpisodes {
+        episodes: usize,
+        needed: usize,
+        threshold: f64,
+        confidence: f64,
+    },
+    #[error(
+        "{successes}/{episodes}: lower bound {lower_bound:.4} is below {threshold}; with \
+         {failures} failures, {needed} episodes would be needed"
+    )]
+    BelowThreshold {
+        successes: usize,
+        episodes: usize,
+        failures: usize,
+        lower_bound: f64,
+        threshold: f64,
+        needed: usize,
+    },
+    #[error(transparent)]
+    Invalid(#[from] StoppingError),
+}
+
+impl StoppingRule {
+    /// # Errors
+    /// [`StoppingError`] for a threshold or confidence outside (0, 1).
+    pub fn new(threshold: f64, confidence: f64) -> Result<StoppingRule, StoppingError> {
+        if !(threshold > 0.0 && threshold < 1.0) {
+            return Err(StoppingError::Threshold(threshold));
+        }
+        if !(confidence > 0.0 && confidence < 1.0) {
+            return Err(StoppingError::Confidence(confidence));
+        }
+        Ok(StoppingRule {
+            threshold,
+            confidence,
+        })
+    }
+
+    /// A rule to be checked up to `looks` times in one training run, with the overall
+    /// chance of stopping on a rate below `threshold` kept at 1 − `confidence`
+    /// (Bonferroni: each check at 1 − (1 − confidence) / looks).
+    ///
+    /// # Errors
+    /// [`StoppingError`] as for [`StoppingRule::new`], or `looks == 0`.
+    pub fn for_looks(
+        threshold: f64,
+        confidence: f64,
+        looks: usize,
+    ) -> Result<StoppingRule, StoppingError> {
+        if looks == 0 {
+            return Err(StoppingError::NoLooks);
+        }
+        StoppingRule::new(threshold, confidence)?;
+        StoppingRule::new(threshold, 1.0 - (1.0 - confidence) / looks as f64)
+    }
+
+    /// The smallest evaluation that can support the threshold (every episode a success).
+    ///
+    /// # Errors
+    /// [`StoppingError::Unreachable`] for a threshold too close to 1.
+    pub fn min_episodes(&self) -> Result<usize, StoppingError> {
+        min_episodes(self.threshold, 0, self.confidence)
+    }
+
+    /// Stop (with the evidence) or refuse (with the reason) on `successes` of `episodes`
+    /// deterministic evaluation episodes.
+    ///
+    /// # Errors
+    /// [`Refusal::TooFewEpisodes`] when the evaluation is too small to support the
+    /// threshold even without a failure, [`Refusal::BelowThreshold`] when its failures
+    /// keep the lower bound under it, [`Refusal::Invalid`] for `successes > episodes`.
+    pub fn check(&self, successes: usize, episodes: usize) -> Result<Evidence, Refusal> {
+        let lower_bound = clopper_pearson_lower(successes, episodes, self.confidence)?;
+        let needed = self.min_episodes()?;
+        if episodes < needed {
+            return Err(Refusal::TooFewEpisodes {
+                episodes,
+                needed,
+                threshold: self.threshold,
+                confidence: self.confidence,
+            });
+        }
+        if lower_bound < self.threshold {
+            let failures = episodes - successes;
+            return Err(Refusal::BelowThreshold {
+                successes,
+                episodes,
+                failures,
+                lower_bound,
+                threshold: self.threshold,
+                needed: min_episodes(self.threshold, failures, self.confidence)?,
+            });
+        }
+        Ok(Evidence {
+            successes,
+            episodes,
+            lower_bound,
+        })
+    }
+}

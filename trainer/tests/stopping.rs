@@ -1,0 +1,158 @@
+//! The stopping rule's statistics against values computed independently.
+//!
+//! Reference values come from mpmath (40 digits), the one-sided Clopper–Pearson lower bound
+//! being the (1 − c) quantile of Beta(x, n − x + 1), e.g. for 99 of 100 at 95 %:
+//! `python3 -c "import mpmath as m; print(m.findroot(lambda p:
+//! m.betainc(99,2,0,p,regularized=True)-0.05, 0.95))"` → 0.953440188546461.
+//! Minimum episode counts: the smallest n (bisection over n) whose bound with k failures,
+//! computed the same way, reaches the threshold.
+
+use trainer::stopping::{
+    Refusal, StoppingError, StoppingRule, clopper_pearson_lower, min_episodes,
+};
+
+#[test]
+fn lower_bounds_match_the_beta_quantiles() {
+    for (x, n, c, expected) in [
+        (99, 100, 0.95, 0.953_440_188_546),
+        (100, 100, 0.95, 0.970_486_950_393),
+        (990, 1000, 0.95, 0.983_096_824_879),
+        (1000, 1000, 0.95, 0.997_008_750_455),
+        (96, 100, 0.95, 0.910_803_749_841),
+        (5, 10, 0.9, 0.267_318_098_687),
+        (299, 299, 0.95, 0.990_030_853_207),
+        (298, 298, 0.95, 0.989_997_567_562),
+        (471, 472, 0.95, 0.989_989_211_791),
+        (472, 473, 0.95, 0.990_010_292_526),
+    ] {
+        let got = clopper_pearson_lower(x, n, c).expect("valid");
+        assert!(
+            (got - expected).abs() < 1e-9,
+            "{x}/{n} at {c}: {got} against {expected}"
+        );
+    }
+    assert_eq!(clopper_pearson_lower(0, 50, 0.95), Ok(0.0));
+}
+
+#[test]
+fn minimum_evaluations_match_the_reference() {
+    for (threshold, failures, confidence, expected) in [
+        (0.99, 0, 0.95, 299),
+        (0.99, 1, 0.95, 473),
+        (0.99, 5, 0.95, 1049),
+        (0.99, 10, 0.95, 1693),
+        (0.995, 0, 0.95, 598),
+        (0.97, 3, 0.99, 332),
+        (0.99, 0, 0.99, 459),
+        (0.99, 0, 0.995, 528),
+    ] {
+        assert_eq!(
+            min_episodes(threshold, failures, confidence),
+            Ok(expected),
+            "{threshold} with {failures} failures at {confidence}"
+        );
+    }
+}
+
+#[test]
+fn the_rule_refuses_evaluations_too_small_for_its_threshold() {
+    let rule = StoppingRule::new(0.99, 0.95).expect("valid rule");
+    // The choreographer's old rule stopped on this: 99/100 cannot support 99 %.
+    for (successes, episodes) in [(99, 100), (100, 100), (298, 298)] {
+        match rule.check(successes, episodes) {
+            Err(Refusal::TooFewEpisodes { needed, .. }) => assert_eq!(needed, 299),
+            other => panic!("{successes}/{episodes}: {other:?}"),
+        }
+    }
+    let evidence = rule.check(299, 299).expect("299/299 supports 99 %");
+    assert!(evidence.lower_bound >= 0.99 && evidence.lower_bound < 0.9901);
+    // Enough episodes, but one failure too many for them.
+    match rule.check(471, 472) {
+        Err(Refusal::BelowThreshold {
+            failures,
+            needed,
+            lower_bound,
+            ..
+        }) => {
+            assert_eq!((failures, needed), (1, 473));
+            assert!(lower_bound < 0.99);
+        }
+        other => panic!("471/472: {other:?}"),
+    }
+    assert!(rule.check(472, 473).is_ok());
+    // 99.0 % measured on 1,000 episodes is not evidence of 99 %.
+    match rule.check(990, 1000) {
+        Err(Refusal::BelowThreshold { needed, .. }) => assert_eq!(needed, 1693),
+        other => panic!("990/1000: {other:?}"),
+    }
+}
+
+#[test]
+fn repeated_looks_raise_the_bar() {
+    let once = StoppingRule::new(0.99, 0.95).expect("valid");
+    let ten = StoppingRule::for_looks(0.99, 0.95, 10).expect("valid");
+    assert!((ten.confidence - 0.995).abs() < 1e-12);
+    assert_eq!(once.min_episodes(), Ok(299));
+    assert_eq!(ten.min_episodes(), Ok(528));
+    assert!(once.check(300, 300).is_ok());
+    assert!(matches!(
+        ten.check(300, 300),
+        Err(Refusal::TooFewEpisodes { needed: 528, .. })
+    ));
+}
+
+#[test]
+fn invalid_inputs_are_refused_with_their_reason() {
+    assert_eq!(
+        StoppingRule::new(1.0, 0.95),
+        Err(StoppingError::Threshold(1.0))
+    );
+    assert_eq!(
+        StoppingRule::new(0.99, 0.0),
+        Err(StoppingError::Confidence(0.0))
+    );
+    assert_eq!(
+        StoppingRule::for_looks(0.99, 0.95, 0),
+        Err(StoppingError::NoLooks)
+    );
+    let rule = StoppingRule::new(0.99, 0.95).expect("valid");
+    assert!(matches!(
+        rule.check(11, 10),
+        Err(Refusal::Invalid(StoppingError::Count { .. }))
+    ));
+}
+
+/// ln C(n, x) + x ln p + (n − x) ln(1 − p).
+fn ln_binomial_pmf(n: usize, x: usize, p: f64) -> f64 {
+    let ln_choose: f64 = (0..x)
+        .map(|i| ((n - i) as f64).ln() - ((i + 1) as f64).ln())
+        .sum();
+    ln_choose + x as f64 * p.ln() + (n - x) as f64 * (1.0 - p).ln()
+}
+
+/// The bound's promise, computed exactly over every outcome: at the true rate p the chance
+/// that an evaluation's lower bound lies above p is at most 1 − confidence.
+#[test]
+fn the_bound_overstates_the_rate_no_more_often_than_promised() {
+    let (n, confidence) = (300, 0.95);
+    let bounds: Vec<f64> = (0..=n)
+        .map(|x| clopper_pearson_lower(x, n, confidence).expect("valid"))
+        .collect();
+    for p in [0.5, 0.9, 0.95, 0.97, 0.98, 0.99, 0.995, 0.999] {
+        let miss: f64 = (0..=n)
+            .filter(|&x| bounds[x] > p)
+            .map(|x| ln_binomial_pmf(n, x, p).exp())
+            .sum();
+        assert!(
+            miss <= 1.0 - confidence + 1e-12,
+            "true rate {p}: bound above it with probability {miss}"
+        );
+    }
+    // And it is not vacuous: near the threshold it uses most of its error budget.
+    let p = 0.9;
+    let miss: f64 = (0..=n)
+        .filter(|&x| bounds[x] > p)
+        .map(|x| ln_binomial_pmf(n, x, p).exp())
+        .sum();
+    assert!(miss > 0.02, "{miss}");
+}
