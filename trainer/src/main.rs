@@ -267,7 +267,10 @@ fn sweep(config: trainer::sweep::SweepConfig) -> Result<(), String> {
         config.out.display()
     );
     if failed > 0 {
-        return Err(format!("{failed} of {} seeds failed (see sweep.md)", rows.len()));
+        return Err(format!(
+            "{failed} of {} seeds failed (see sweep.md)",
+            rows.len()
+        ));
     }
     Ok(())
 }

@@ -25,7 +25,15 @@ const TINY: [&str; 12] = [
 /// Runs `trainer sweep --seeds SEEDS` into `out`; true when it exited successfully.
 fn sweep(out: &Path, seeds: &str, jobs: &str) -> bool {
     let status = Command::new(env!("CARGO_BIN_EXE_trainer"))
-        .args(["sweep", "--seeds", seeds, "--jobs", jobs, "--heads-episodes", "12"])
+        .args([
+            "sweep",
+            "--seeds",
+            seeds,
+            "--jobs",
+            jobs,
+            "--heads-episodes",
+            "12",
+        ])
         .arg("--out")
         .arg(out)
         .arg("--")
@@ -49,7 +57,11 @@ fn records(out: &Path) -> Vec<std::collections::HashMap<String, String>> {
         .records()
         .map(|r| {
             let r = r.expect("record");
-            header.iter().cloned().zip(r.iter().map(str::to_string)).collect()
+            header
+                .iter()
+                .cloned()
+                .zip(r.iter().map(str::to_string))
+                .collect()
         })
         .collect()
 }
@@ -63,7 +75,12 @@ fn summary_without_times(dir: &Path) -> serde_json::Value {
     let mut json: serde_json::Value =
         serde_json::from_slice(&read(&dir.join("summary.json"))).expect("summary parses");
     let map = json.as_object_mut().expect("an object");
-    for key in ["wall_clock_s", "env_time_s", "train_env_time_s", "eval_wall_s"] {
+    for key in [
+        "wall_clock_s",
+        "env_time_s",
+        "train_env_time_s",
+        "eval_wall_s",
+    ] {
         map.remove(key);
     }
     json
@@ -77,7 +94,10 @@ fn a_sweep_writes_one_row_per_seed_and_survives_a_failing_seed() {
     std::fs::create_dir_all(out.join("seed-5")).expect("mkdir");
     std::fs::write(out.join("seed-5/plots"), b"in the way").expect("blocker");
 
-    assert!(!sweep(out, "4..6", "2"), "a sweep with a failed seed exits non-zero");
+    assert!(
+        !sweep(out, "4..6", "2"),
+        "a sweep with a failed seed exits non-zero"
+    );
     let rows = records(out);
     let seeds: Vec<&str> = rows.iter().map(|r| r["seed"].as_str()).collect();
     assert_eq!(seeds, ["4", "5", "6"]);
@@ -87,10 +107,20 @@ fn a_sweep_writes_one_row_per_seed_and_survives_a_failing_seed() {
         assert_eq!(row["heads_expert_episodes"], "12");
         assert_eq!(row["eval_episodes"], "10");
         let total: usize = row["episodes_total"].parse().expect("a count");
-        let stages: usize = ["approach", "grasp", "retract", "end_to_end", "choreographer"]
-            .iter()
-            .map(|s| row[&format!("episodes_{s}")].parse::<usize>().expect("a count"))
-            .sum();
+        let stages: usize = [
+            "approach",
+            "grasp",
+            "retract",
+            "end_to_end",
+            "choreographer",
+        ]
+        .iter()
+        .map(|s| {
+            row[&format!("episodes_{s}")]
+                .parse::<usize>()
+                .expect("a count")
+        })
+        .sum();
         assert_eq!(total, stages);
         assert_eq!(row["episodes_choreographer"], "8");
         for key in ["f32_success", "int8_success", "heads_expert_success"] {
@@ -100,18 +130,34 @@ fn a_sweep_writes_one_row_per_seed_and_survives_a_failing_seed() {
     }
     // The rows are what the run directories say.
     let summary = summary_without_times(&out.join("seed-6"));
-    assert_eq!(rows[2]["f32_success"], summary["eval_success_rate"].to_string());
+    assert_eq!(
+        rows[2]["f32_success"],
+        summary["eval_success_rate"].to_string()
+    );
     assert_eq!(rows[1]["status"], "failed");
     assert!(rows[1]["error"].contains("plots"), "{}", rows[1]["error"]);
     assert!(rows[1]["f32_success"].is_empty());
 
     let md = String::from_utf8(read(&out.join("sweep.md"))).expect("utf-8");
-    for needle in ["| 4 |", "| 6 |", "**min**", "**median**", "**max**", "seed 5 failed"] {
+    for needle in [
+        "| 4 |",
+        "| 6 |",
+        "**min**",
+        "**median**",
+        "**max**",
+        "seed 5 failed",
+    ] {
         assert!(md.contains(needle), "sweep.md lacks {needle}:\n{md}");
     }
     assert!(md.contains("2 of 3 seeds complete"), "{md}");
     let svg = String::from_utf8(read(&out.join("sweep.svg"))).expect("utf-8");
-    assert!(svg.starts_with("<svg") && svg.contains(">5</text>"));
+    assert!(svg.starts_with("<svg"));
+    for seed in ["4", "5", "6"] {
+        assert!(
+            svg.lines().any(|l| l.trim() == seed),
+            "seed {seed} not on the axis"
+        );
+    }
 }
 
 #[test]
@@ -130,8 +176,14 @@ fn a_partial_sweep_resumes_without_redoing_finished_seeds() {
 
     assert!(sweep(out, "1..2", "1"));
     let rows = records(out);
-    assert_eq!((rows[0]["action"].as_str(), rows[0]["status"].as_str()), ("skipped", "ok"));
-    assert_eq!((rows[1]["action"].as_str(), rows[1]["status"].as_str()), ("resumed", "ok"));
+    assert_eq!(
+        (rows[0]["action"].as_str(), rows[0]["status"].as_str()),
+        ("skipped", "ok")
+    );
+    assert_eq!(
+        (rows[1]["action"].as_str(), rows[1]["status"].as_str()),
+        ("resumed", "ok")
+    );
     // Seed 1 was neither retrained nor re-evaluated.
     assert_eq!(read(&out.join("seed-1/summary.json")), finished);
     assert_eq!(read(&out.join("seed-1/heads-expert.json")), heads);

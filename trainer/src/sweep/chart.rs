@@ -11,9 +11,24 @@ const SIZE: (u32, u32) = (820, 440);
 type Series = (&'static str, fn(&Row) -> Option<f64>, RGBColor, f64);
 
 const SERIES: [Series; 3] = [
-    ("f32 (arbiter), 95 % CI", |r| r.f32_success, RGBColor(31, 119, 180), -0.2),
-    ("int8 (arbiter)", |r| r.int8_success, RGBColor(255, 127, 14), 0.0),
-    ("heads, expert-sequenced", |r| r.heads_expert_success, RGBColor(44, 160, 44), 0.2),
+    (
+        "f32 (arbiter), 95 % CI",
+        |r| r.f32_success,
+        RGBColor(31, 119, 180),
+        -0.2,
+    ),
+    (
+        "int8 (arbiter)",
+        |r| r.int8_success,
+        RGBColor(255, 127, 14),
+        0.0,
+    ),
+    (
+        "heads, expert-sequenced",
+        |r| r.heads_expert_success,
+        RGBColor(44, 160, 44),
+        0.2,
+    ),
 ];
 
 /// The completed rows with their slot on the x axis.
@@ -114,10 +129,12 @@ mod tests {
         b.heads_expert_success = Some(0.99);
         let svg = svg(&[a, b, Row::pending(13)]).expect("svg");
         assert!(svg.starts_with("<svg"), "{}", &svg[..svg.len().min(80)]);
-        // Three figures plus three legend markers.
-        assert_eq!(svg.matches("<circle").count(), 6, "{svg}");
+        // Three figures plus three legend markers, filled; the error bar's centre, open.
+        let open = svg.matches(r##"fill="none" stroke="#1F77B4""##).count();
+        assert_eq!(svg.matches("<circle").count() - open, 6, "{svg}");
+        assert_eq!(open, 1, "one f32 interval: {svg}");
         for seed in ["11", "12", "13"] {
-            assert!(svg.contains(&format!(">{seed}</text>")), "seed {seed} missing");
+            assert!(svg.lines().any(|l| l.trim() == seed), "seed {seed} missing");
         }
     }
 }

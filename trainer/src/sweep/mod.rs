@@ -386,12 +386,10 @@ fn run_child(exe: &Path, args: &[String], log: &Path) -> Result<(), SeedError> {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         command.env("RAYON_NUM_THREADS", "1");
     }
-    let status = command
-        .status()
-        .map_err(|source| SeedError::Spawn {
-            exe: exe.to_path_buf(),
-            source,
-        })?;
+    let status = command.status().map_err(|source| SeedError::Spawn {
+        exe: exe.to_path_buf(),
+        source,
+    })?;
     if status.success() {
         return Ok(());
     }
@@ -418,8 +416,17 @@ mod tests {
     fn seed_ranges_parse_inclusively_and_refuse_nonsense() {
         let r: SeedRange = "1..10".parse().expect("1..10");
         assert_eq!(r.seeds().count(), 10);
-        assert_eq!("3..=5".parse::<SeedRange>().expect("3..=5").seeds().count(), 3);
-        assert_eq!("7".parse::<SeedRange>().expect("7").seeds().collect::<Vec<_>>(), [7]);
+        assert_eq!(
+            "3..=5".parse::<SeedRange>().expect("3..=5").seeds().count(),
+            3
+        );
+        assert_eq!(
+            "7".parse::<SeedRange>()
+                .expect("7")
+                .seeds()
+                .collect::<Vec<_>>(),
+            [7]
+        );
         for bad in ["5..3", "a..b", "1..", "", "1...3"] {
             assert!(bad.parse::<SeedRange>().is_err(), "{bad} accepted");
         }

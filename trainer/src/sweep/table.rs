@@ -149,12 +149,9 @@ fn percent(x: Option<f64>) -> String {
 
 fn with_ci(x: Option<f64>, lo: Option<f64>, hi: Option<f64>) -> String {
     match (x, lo, hi) {
-        (Some(x), Some(lo), Some(hi)) => format!(
-            "{:.1} % ({:.1}–{:.1})",
-            100.0 * x,
-            100.0 * lo,
-            100.0 * hi
-        ),
+        (Some(x), Some(lo), Some(hi)) => {
+            format!("{:.1} % ({:.1}–{:.1})", 100.0 * x, 100.0 * lo, 100.0 * hi)
+        }
         _ => percent(x),
     }
 }
@@ -167,7 +164,10 @@ fn count(x: Option<usize>) -> String {
 type Column = (fn(&Row) -> Option<f64>, fn(f64) -> String);
 
 const SUMMARISED: [Column; 5] = [
-    (|r| r.episodes_total.map(|x| x as f64), |x| format!("{x:.0}")),
+    (
+        |r| r.episodes_total.map(|x| x as f64),
+        |x| format!("{x:.0}"),
+    ),
     (|r| r.heads_expert_success, |x| percent(Some(x))),
     (|r| r.f32_success, |x| percent(Some(x))),
     (|r| r.int8_success, |x| percent(Some(x))),
@@ -210,7 +210,10 @@ pub fn markdown(rows: &[Row]) -> String {
     }
     let done: Vec<&Row> = rows.iter().filter(|r| r.status == Status::Ok).collect();
     for (name, pick) in [
-        ("min", (|v: &[f64]| v.iter().copied().reduce(f64::min)) as fn(&[f64]) -> _),
+        (
+            "min",
+            (|v: &[f64]| v.iter().copied().reduce(f64::min)) as fn(&[f64]) -> _,
+        ),
         ("median", median),
         ("max", |v: &[f64]| v.iter().copied().reduce(f64::max)),
     ] {
@@ -234,7 +237,12 @@ pub fn markdown(rows: &[Row]) -> String {
         rows.len()
     );
     for r in rows.iter().filter(|r| r.status == Status::Failed) {
-        let _ = writeln!(md, "- seed {} failed: {}", r.seed, r.error.replace('\n', " "));
+        let _ = writeln!(
+            md,
+            "- seed {} failed: {}",
+            r.seed,
+            r.error.replace('\n', " ")
+        );
     }
     md
 }
@@ -261,13 +269,21 @@ mod tests {
         failed.error = "boom".into();
         failed.f32_success = Some(0.1);
         let md = markdown(&[ok, failed, Row::pending(3)]);
-        assert_eq!(md.matches("\n| 1 |").count() + md.matches("\n| 2 |").count(), 2);
+        assert_eq!(
+            md.matches("\n| 1 |").count() + md.matches("\n| 2 |").count(),
+            2
+        );
         assert!(md.contains("| 3 | pending |"), "{md}");
         assert!(md.contains("| **min** | | 600 | – | 97.0 % |"), "{md}");
         assert!(md.contains("seed 2 failed: boom"), "{md}");
         assert!(md.contains("1 of 3 seeds complete"), "{md}");
         let csv = String::from_utf8(csv(&[Row::pending(4)]).expect("csv")).expect("utf-8");
         assert!(csv.starts_with("seed,status,action,"), "{csv}");
-        assert!(csv.lines().nth(1).expect("a record").starts_with("4,pending,none,"));
+        assert!(
+            csv.lines()
+                .nth(1)
+                .expect("a record")
+                .starts_with("4,pending,none,")
+        );
     }
 }
