@@ -39,6 +39,12 @@ pub enum TrainError {
     /// a replay that diverged).
     #[error("rendering: {0}")]
     Render(String),
+    /// A seed sweep could not run or record its seeds.
+    #[error(transparent)]
+    Sweep(#[from] crate::sweep::SweepError),
+    /// Some seeds of a sweep failed (each is recorded in sweep.md with its error).
+    #[error("{failed} of {total} seeds failed (see sweep.md)")]
+    SeedsFailed { failed: usize, total: usize },
     /// policy-core refused a blob.
     #[error("{what} is not a valid policy blob: {problem}")]
     Blob { what: String, problem: String },

@@ -16,4 +16,6 @@ pub mod progress;
 pub mod resume;
 pub mod run;
 pub mod stats;
+pub mod stopping;
+pub mod sweep;
 pub mod table;

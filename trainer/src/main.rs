@@ -146,6 +146,25 @@ enum Command {
         #[arg(long)]
         render: Option<PathBuf>,
     },
+    /// `trainer all` on each seed of a range (one run directory each, resumable), then
+    /// sweep.csv, sweep.md and sweep.svg of what each seed shipped.
+    Sweep {
+        /// Seeds, both ends included: `1..10`.
+        #[arg(long)]
+        seeds: trainer::sweep::SeedRange,
+        /// Seeds trained at once (each with one thread).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        #[arg(long, default_value = "runs/sweep")]
+        out: PathBuf,
+        /// Episodes of each run's expert-sequenced heads evaluation.
+        #[arg(long, default_value_t = 1000)]
+        heads_episodes: usize,
+        /// Options for every `trainer all`, after `--` (not --seed, --threads, --run-dir,
+        /// --resume: the sweep sets those).
+        #[arg(last = true)]
+        trainer_args: Vec<String>,
+    },
     /// Run the hand-engineered expert and report its success rate.
     Expert {
         #[command(flatten)]
@@ -389,6 +408,30 @@ fn expert_run(common: Common, episodes: usize, no_yaw: bool) -> Result<()> {
     print_report(&label, &report, common.out.as_deref())
 }
 
+/// `trainer sweep`: prints the table; fails (after writing every report) when a seed did.
+fn sweep_run(config: trainer::sweep::SweepConfig) -> Result<()> {
+    let rows = trainer::sweep::sweep(&config)?;
+    let table_path = config.out.join("sweep.md");
+    let table = std::fs::read_to_string(&table_path).map_err(TrainError::io(&table_path))?;
+    println!("{table}");
+    let failed = rows
+        .iter()
+        .filter(|r| r.status != trainer::sweep::Status::Ok)
+        .count();
+    eprintln!(
+        "{} seeds; sweep.csv, sweep.md and sweep.svg in {}",
+        rows.len(),
+        config.out.display()
+    );
+    if failed > 0 {
+        return Err(TrainError::SeedsFailed {
+            failed,
+            total: rows.len(),
+        });
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::All(train) => train_run(train, true, None),
@@ -417,6 +460,20 @@ fn run(cli: Cli) -> Result<()> {
             sequencing,
             render,
         } => eval_run(common, (blob, checkpoint), episodes, &sequencing, render),
+        Command::Sweep {
+            seeds,
+            jobs,
+            out,
+            heads_episodes,
+            trainer_args,
+        } => sweep_run(trainer::sweep::SweepConfig {
+            seeds,
+            jobs,
+            out,
+            trainer_args,
+            heads_episodes,
+            exe: std::env::current_exe().map_err(TrainError::io("the trainer executable"))?,
+        }),
         Command::Expert {
             common,
             episodes,
