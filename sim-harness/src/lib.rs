@@ -22,6 +22,7 @@ pub mod rollout;
 pub mod scenario;
 pub mod scene;
 pub mod seeds;
+pub mod stats;
 
 pub use env::{FetchEnv, InitialConditions, Observation, RewardKind, SimFault, Step, Task};
 pub use error::{RunError, SimError};

@@ -50,6 +50,45 @@ enum Command {
     /// of PNG frames: one frame per control step, with step, behaviour and success.
     #[cfg(feature = "render")]
     Render(sim_harness::render::cli::RenderArgs),
+    /// Success of a blob, in-process, under condition profiles (sensor noise, latency,
+    /// dynamics) and perturbations; writes conditions.json.
+    Conditions(ConditionsArgs),
+}
+
+#[derive(Args)]
+struct ConditionsArgs {
+    #[arg(long)]
+    blob: PathBuf,
+    /// Profiles to run, comma-separated: ideal, realistic, harsh.
+    #[arg(long, value_delimiter = ',', default_value = "ideal,realistic,harsh")]
+    profile: Vec<String>,
+    /// none | knock (after the lift, the block is knocked to a random spot on the table;
+    /// episodes then last 100 steps).
+    #[arg(long, default_value = "none")]
+    perturb: String,
+    #[arg(long, default_value_t = 200)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value = "rotated")]
+    task: String,
+    #[arg(long, default_value = "cube")]
+    object: String,
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+}
+
+/// One profile's line of conditions.json.
+#[derive(serde::Serialize)]
+struct ConditionsRow {
+    profile: sim_harness::conditions::Profile,
+    perturbation: sim_harness::conditions::Perturbation,
+    episodes: usize,
+    success_rate: f64,
+    ci95: [f64; 2],
+    sim_faults: usize,
 }
 
 #[derive(Args)]
@@ -223,10 +262,59 @@ fn faults_cmd(args: FaultsArgs) -> Result<ExitCode, RunError> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn conditions_cmd(args: ConditionsArgs) -> Result<ExitCode, RunError> {
+    use sim_harness::conditions::{Perturbation, Profile};
+    use sim_harness::rollout::{Conditions, PolicyController, Sequencing, run_episodes_in};
+    let invalid = |e: &dyn std::fmt::Display| RunError::Invalid(e.to_string());
+    let perturbation: Perturbation = args.perturb.parse().map_err(|e| invalid(&e))?;
+    let profiles = args
+        .profile
+        .iter()
+        .map(|name| Profile::named(name).map_err(|e| invalid(&e)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let (task, object): (Task, Object) = (args.task.parse()?, args.object.parse()?);
+    let blob = read_blob(&args.blob)?;
+    let policy = policy_core::Policy::from_blob(&blob).map_err(|source| RunError::Blob {
+        path: args.blob.clone(),
+        source,
+    })?;
+    let scene = Scene::load(object)?;
+    let seeds = harness_episode_seeds(args.seed, args.episodes);
+    let mut rows = Vec::new();
+    for profile in profiles {
+        let conditions = Conditions::new(profile.clone(), perturbation, object);
+        let make = || PolicyController::new(policy, Sequencing::Arbiter);
+        let results = run_episodes_in(&scene, task, &seeds, args.threads, make, &conditions)?;
+        let ok = results.iter().filter(|r| r.success).count();
+        let row = ConditionsRow {
+            profile,
+            perturbation,
+            episodes: results.len(),
+            success_rate: ok as f64 / results.len().max(1) as f64,
+            ci95: sim_harness::stats::wilson95(ok, results.len()),
+            sim_faults: results.iter().filter(|r| r.sim_fault).count(),
+        };
+        eprintln!(
+            "conditions: {:9} {:?}: {ok}/{} = {:.1} % (95 % CI {:.1}–{:.1} %)",
+            row.profile.name,
+            perturbation,
+            row.episodes,
+            100.0 * row.success_rate,
+            100.0 * row.ci95[0],
+            100.0 * row.ci95[1]
+        );
+        rows.push(row);
+    }
+    let json = serde_json::to_string_pretty(&rows).map_err(|e| invalid(&e))?;
+    atomic_file::write(&args.out, (json + "\n").as_bytes())?;
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run(cli: Cli) -> Result<ExitCode, RunError> {
     match cli.command {
         Command::Parity(args) => parity_cmd(args),
         Command::Faults(args) => faults_cmd(args),
+        Command::Conditions(args) => conditions_cmd(args),
         #[cfg(feature = "render")]
         Command::Render(args) => Ok(sim_harness::render::cli::run(&args)),
         Command::Replay {

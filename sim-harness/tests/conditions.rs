@@ -153,3 +153,59 @@ fn profiles_record_themselves_for_run_directories() {
     assert_eq!(json["sensor"]["object_pos_m"], 0.005);
     assert_eq!(json["dynamics"]["object_mass"], 0.3);
 }
+
+fn sim_harness_cli(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_sim-harness"))
+        .args(args)
+        .output()
+        .expect("run sim-harness")
+}
+
+#[test]
+fn the_conditions_command_records_each_profile_and_refuses_unknown_names() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("conditions.json");
+    let blob = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../policy-core/tests/data/deployed-int8.blob"
+    );
+    let out_arg = out.to_string_lossy().into_owned();
+    let bad = sim_harness_cli(&[
+        "conditions",
+        "--blob",
+        blob,
+        "--profile",
+        "ideal,noisy",
+        "--out",
+        &out_arg,
+    ]);
+    assert!(!bad.status.success());
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(stderr.contains("unknown profile `noisy`"), "{stderr}");
+    assert!(!out.exists(), "nothing written on a refused command");
+    let ok = sim_harness_cli(&[
+        "conditions",
+        "--blob",
+        blob,
+        "--profile",
+        "ideal,harsh",
+        "--episodes",
+        "2",
+        "--perturb",
+        "knock",
+        "--out",
+        &out_arg,
+    ]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("read")).expect("json");
+    assert_eq!(rows[0]["profile"]["name"], "ideal");
+    assert_eq!(rows[1]["profile"]["name"], "harsh");
+    assert_eq!(rows[1]["profile"]["delay_steps"], 2);
+    assert_eq!(rows[1]["perturbation"], "knock");
+    assert_eq!(rows[1]["episodes"], 2);
+}
