@@ -340,8 +340,9 @@ impl std::str::FromStr for Perturbation {
 }
 
 /// Episode length when knocks happen: a knock comes at most [`KNOCK_LATEST_AFTER_LIFT`]
-/// steps after the lift, and the expert lifts by about step 20 and finishes a whole task in
-/// under 40 steps, so 100 steps leave room for the whole task again after the latest knock.
+/// steps after the lift, and a trained policy reaches the goal by step 20 (median) and 32
+/// (99th percentile) without knocks (`sim-harness conditions`), so 100 steps leave room for
+/// the whole task again after the latest knock.
 pub const KNOCK_EPISODE_STEPS: usize = 100;
 /// The block counts as lifted when its centre is this far above its resting height.
 pub const LIFT_HEIGHT_M: f64 = 0.03;

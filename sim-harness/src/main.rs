@@ -89,6 +89,17 @@ struct ConditionsRow {
     success_rate: f64,
     ci95: [f64; 2],
     sim_faults: usize,
+    /// Median and 99th percentile of the first step at which the block was at the goal,
+    /// over the successful episodes (how long the task takes; sets the knock length).
+    first_success_step_p50: Option<usize>,
+    first_success_step_p99: Option<usize>,
+}
+
+/// The `q` quantile (nearest rank) of `steps`.
+fn quantile(steps: &mut [usize], q: f64) -> Option<usize> {
+    steps.sort_unstable();
+    let rank = ((q * steps.len() as f64).ceil() as usize).clamp(1, steps.len().max(1));
+    steps.get(rank - 1).copied()
 }
 
 #[derive(Args)]
@@ -286,6 +297,11 @@ fn conditions_cmd(args: ConditionsArgs) -> Result<ExitCode, RunError> {
         let make = || PolicyController::new(policy, Sequencing::Arbiter);
         let results = run_episodes_in(&scene, task, &seeds, args.threads, make, &conditions)?;
         let ok = results.iter().filter(|r| r.success).count();
+        let mut first: Vec<usize> = results
+            .iter()
+            .filter(|r| r.success)
+            .filter_map(|r| r.first_success_step)
+            .collect();
         let row = ConditionsRow {
             profile,
             perturbation,
@@ -293,15 +309,20 @@ fn conditions_cmd(args: ConditionsArgs) -> Result<ExitCode, RunError> {
             success_rate: ok as f64 / results.len().max(1) as f64,
             ci95: sim_harness::stats::wilson95(ok, results.len()),
             sim_faults: results.iter().filter(|r| r.sim_fault).count(),
+            first_success_step_p50: quantile(&mut first.clone(), 0.5),
+            first_success_step_p99: quantile(&mut first, 0.99),
         };
         eprintln!(
-            "conditions: {:9} {:?}: {ok}/{} = {:.1} % (95 % CI {:.1}–{:.1} %)",
+            "conditions: {:9} {:?}: {ok}/{} = {:.1} % (95 % CI {:.1}–{:.1} %), first success \
+             at step p50 {:?} / p99 {:?}",
             row.profile.name,
             perturbation,
             row.episodes,
             100.0 * row.success_rate,
             100.0 * row.ci95[0],
-            100.0 * row.ci95[1]
+            100.0 * row.ci95[1],
+            row.first_success_step_p50,
+            row.first_success_step_p99
         );
         rows.push(row);
     }
