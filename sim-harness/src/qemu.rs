@@ -10,16 +10,14 @@
 //! emulator, or an image that stops (a HardFault, an invalid blob: semihosting exit codes),
 //! closes the stream and is reported with its reason; a hung one misses deadlines.
 
-use std::io::{Read, Write};
+use std::io::Read;
 use std::path::PathBuf;
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::process::{Child, Command};
+use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::{Duration, Instant};
 
-use crate::link::transport::stream::spawn_reader;
-use crate::link::{LinkError, Recv, Transport};
+use crate::link::transport::exec::Captured;
+use crate::link::{LinkError, StreamTransport, Transport as _};
 
 /// An emulated board QEMU can run the link image on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -102,184 +100,96 @@ impl<R: Read> Read for FirstByte<R> {
     }
 }
 
-/// A running QEMU and the two ends of its UART.
-pub struct QemuTransport {
-    spec: QemuSpec,
-    child: Child,
-    stdin: Option<ChildStdin>,
-    frames: Receiver<Recv>,
-    stderr: Option<std::thread::JoinHandle<String>>,
-    stop: Arc<AtomicBool>,
-    closed: bool,
-    log: Option<String>,
-}
-
-impl QemuTransport {
-    /// Starts QEMU on `spec`'s image.
-    ///
-    /// # Errors
-    /// [`LinkError::Open`] if the image is missing, [`LinkError::Spawn`] if QEMU cannot
-    /// start.
-    pub fn spawn(spec: &QemuSpec) -> Result<QemuTransport, LinkError> {
-        if !spec.image.is_file() {
-            return Err(LinkError::Open {
-                path: spec.image.clone(),
-                source: std::io::Error::new(
-                    std::io::ErrorKind::NotFound,
-                    "no board image (build it with `cargo xtask embedded`)",
-                ),
-            });
-        }
-        let mut cmd = Command::new("qemu-system-arm");
-        cmd.args(["-machine", spec.board.name, "-cpu", spec.board.cpu])
-            .args(["-nodefaults", "-display", "none", "-monitor", "none"])
-            .args(["-net", "none", "-chardev", "stdio,id=link,signal=off"])
-            .args(["-serial", "chardev:link"])
-            .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
-            .arg(&spec.image)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
-        use std::os::unix::process::CommandExt;
-        // SAFETY: runs in the forked child before exec; prctl is async-signal-safe and
-        // touches no memory of the parent.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
-        }
-        let spawn_err = |source| LinkError::Spawn {
-            command: format!("qemu-system-arm -machine {}", spec.board.name),
-            source,
-        };
-        let mut child = cmd.spawn().map_err(spawn_err)?;
-        let missing = || spawn_err(std::io::Error::other("stdio not captured"));
-        let stdin = child.stdin.take().ok_or_else(missing)?;
-        let stdout = child.stdout.take().ok_or_else(missing)?;
-        let mut stderr = child.stderr.take().ok_or_else(missing)?;
-        let log = std::thread::spawn(move || {
-            let mut s = String::new();
-            let _ = stderr.read_to_string(&mut s);
-            s
-        });
-        let stop = Arc::new(AtomicBool::new(false));
-        let (ready_tx, ready) = mpsc::channel();
-        let stdout = FirstByte {
-            inner: stdout,
-            ready: Some(ready_tx),
-        };
-        let mut link = QemuTransport {
-            spec: spec.clone(),
-            child,
-            stdin: Some(stdin),
-            frames: spawn_reader(stdout, stop.clone()),
-            stderr: Some(log),
-            stop,
-            closed: false,
-            log: None,
-        };
-        match ready.recv_timeout(BOOT_TIMEOUT) {
-            Ok(()) => Ok(link),
-            Err(RecvTimeoutError::Timeout) => {
-                let log = link.close();
-                Err(LinkError::Down {
-                    log: format!(": no ready byte within {BOOT_TIMEOUT:?}\n{log}"),
-                })
-            }
-            Err(RecvTimeoutError::Disconnected) => {
-                link.closed = true;
-                Err(LinkError::Down {
-                    log: format!(" before it was ready\n{}", link.close()),
-                })
-            }
-        }
-    }
-
-    /// Stops QEMU (SIGTERM, then SIGKILL after two seconds) and says how it ended.
-    fn shut_down(&mut self) -> String {
-        self.stop.store(true, Ordering::Relaxed);
-        self.stdin = None;
-        if self.closed {
-            // The stream ended: QEMU is exiting on its own; let it, to learn its code.
-            let t0 = Instant::now();
-            while matches!(self.child.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(2)
-            {
-                std::thread::sleep(Duration::from_millis(5));
-            }
-        }
-        let ended_by_itself = matches!(self.child.try_wait(), Ok(Some(_)));
-        if !ended_by_itself {
-            if let Ok(pid) = i32::try_from(self.child.id()) {
-                // SAFETY: plain FFI call; `pid` is our own child, not yet reaped.
-                unsafe { libc::kill(pid, libc::SIGTERM) };
-            }
-            let t0 = Instant::now();
-            while matches!(self.child.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(2)
-            {
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            if matches!(self.child.try_wait(), Ok(None)) {
-                let _ = self.child.kill();
-            }
-        }
-        let status = self.child.wait();
-        let how = match (ended_by_itself, status.as_ref().ok().and_then(|s| s.code())) {
-            (false, _) => String::new(),
-            (true, Some(code)) => format!(
-                "qemu:{} ended by itself with code {code}: {}\n",
-                self.spec.board.name,
-                exit_reason(code)
+/// Starts QEMU on `spec`'s image with its UART as the link, and waits for the image's
+/// ready byte. Closing the transport stops QEMU (SIGTERM, then SIGKILL after two seconds)
+/// and returns how it ended plus its stderr.
+///
+/// # Errors
+/// [`LinkError::Open`] if the image is missing, [`LinkError::Spawn`] if QEMU cannot
+/// start, [`LinkError::Down`] if the image stops or stays silent while booting.
+pub fn spawn(spec: &QemuSpec) -> Result<StreamTransport, LinkError> {
+    if !spec.image.is_file() {
+        return Err(LinkError::Open {
+            path: spec.image.clone(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "no board image (build it with `cargo xtask embedded`)",
             ),
-            (true, None) => format!("qemu:{} was killed: {status:?}\n", self.spec.board.name),
-        };
-        let stderr = self
-            .stderr
-            .take()
-            .and_then(|h| h.join().ok())
-            .unwrap_or_default();
-        how + &stderr
+        });
+    }
+    let mut cmd = Command::new("qemu-system-arm");
+    cmd.args(["-machine", spec.board.name, "-cpu", spec.board.cpu])
+        .args(["-nodefaults", "-display", "none", "-monitor", "none"])
+        .args(["-net", "none", "-chardev", "stdio,id=link,signal=off"])
+        .args(["-serial", "chardev:link"])
+        .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+        .arg(&spec.image);
+    use std::os::unix::process::CommandExt;
+    // SAFETY: runs in the forked child before exec; prctl is async-signal-safe and
+    // touches no memory of the parent.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    let child = Captured::spawn(
+        &mut cmd,
+        &format!("qemu-system-arm -machine {}", spec.board.name),
+    )?;
+    let (ready_tx, ready) = mpsc::channel();
+    let stdout = FirstByte {
+        inner: child.stdout,
+        ready: Some(ready_tx),
+    };
+    let (mut process, log, board) = (child.process, child.log, spec.board.name);
+    let on_close = Box::new(move || {
+        let how = shut_down(&mut process, board);
+        how + &log.join().unwrap_or_default()
+    });
+    let mut link = StreamTransport::new(Box::new(child.stdin), stdout, on_close);
+    match ready.recv_timeout(BOOT_TIMEOUT) {
+        Ok(()) => Ok(link),
+        Err(RecvTimeoutError::Timeout) => Err(LinkError::Down {
+            log: format!(": no ready byte within {BOOT_TIMEOUT:?}\n{}", link.close()),
+        }),
+        Err(RecvTimeoutError::Disconnected) => Err(LinkError::Down {
+            log: format!(" before it was ready\n{}", link.close()),
+        }),
     }
 }
 
-impl Transport for QemuTransport {
-    fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
-        let w = self
-            .stdin
-            .as_mut()
-            .ok_or_else(|| std::io::Error::other("link closed"))?;
-        w.write_all(bytes)?;
-        w.flush()
-    }
-
-    fn recv(&mut self, deadline: Instant) -> Recv {
-        if self.closed {
-            return Recv::Closed;
+/// Stops QEMU and says how it ended: an emulator that already exited (its UART stream
+/// ended: a HardFault, an invalid blob) is reported with its semihosting exit code; a
+/// running one gets SIGTERM, then SIGKILL after two seconds.
+fn shut_down(child: &mut Child, board: &str) -> String {
+    let wait = |child: &mut Child, limit: Duration| {
+        let t0 = Instant::now();
+        while matches!(child.try_wait(), Ok(None)) && t0.elapsed() < limit {
+            std::thread::sleep(Duration::from_millis(5));
         }
-        match self
-            .frames
-            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-        {
-            Ok(Recv::Closed) | Err(RecvTimeoutError::Disconnected) => {
-                self.closed = true;
-                Recv::Closed
-            }
-            Ok(item) => item,
-            Err(RecvTimeoutError::Timeout) => Recv::Timeout,
+    };
+    // A stream that ended means QEMU is exiting on its own: give it a moment.
+    wait(child, Duration::from_millis(200));
+    let ended_by_itself = matches!(child.try_wait(), Ok(Some(_)));
+    if !ended_by_itself {
+        if let Ok(pid) = i32::try_from(child.id()) {
+            // SAFETY: plain FFI call; `pid` is our own child, not yet reaped.
+            unsafe { libc::kill(pid, libc::SIGTERM) };
+        }
+        wait(child, Duration::from_secs(2));
+        if matches!(child.try_wait(), Ok(None)) {
+            let _ = child.kill();
         }
     }
-
-    fn close(&mut self) -> String {
-        if self.log.is_none() {
-            self.log = Some(self.shut_down());
-        }
-        self.log.clone().unwrap_or_default()
-    }
-}
-
-impl Drop for QemuTransport {
-    fn drop(&mut self) {
-        self.close();
+    let status = child.wait();
+    match (ended_by_itself, status.as_ref().ok().and_then(|s| s.code())) {
+        (false, _) => String::new(),
+        (true, Some(code)) => format!(
+            "qemu:{board} ended by itself with code {code}: {}\n",
+            exit_reason(code)
+        ),
+        (true, None) => format!("qemu:{board} was killed: {status:?}\n"),
     }
 }
 

@@ -99,9 +99,7 @@ impl ControllerSpec {
             ControllerSpec::Loopback => framed(LoopbackTransport::new(policy), opts, &policy),
             ControllerSpec::Exec(cmd) => framed(exec::spawn(cmd)?, opts, &policy),
             ControllerSpec::Serial(path) => framed(serial::open(path)?, opts, &policy),
-            ControllerSpec::Qemu(spec) => {
-                framed(crate::qemu::QemuTransport::spawn(spec)?, opts, &policy)
-            }
+            ControllerSpec::Qemu(spec) => framed(crate::qemu::spawn(spec)?, opts, &policy),
         }
     }
 }

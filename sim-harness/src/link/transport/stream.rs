@@ -55,14 +55,6 @@ impl StreamTransport {
     }
 }
 
-/// A reader thread over `r` for transports that manage their own writer and peer (the
-/// QEMU board): frames arrive on the returned channel until end of stream or `stop`.
-pub(crate) fn spawn_reader(r: impl Read + Send + 'static, stop: Arc<AtomicBool>) -> Receiver<Recv> {
-    let (tx, frames) = mpsc::channel();
-    std::thread::spawn(move || read_frames(r, &stop, &tx));
-    frames
-}
-
 /// Reads `r` until end of stream or `stop`, sending frames as they complete.
 fn read_frames(mut r: impl Read, stop: &AtomicBool, tx: &Sender<Recv>) {
     let mut splitter: Splitter = Splitter::new();
