@@ -187,7 +187,7 @@ fn write_outputs(rows: &[CompareRow], task: Task, object: Object, out: &Path) ->
         task.name(),
         object.name()
     );
-    let svg = line_plot(&title, "training episodes", "success rate", &series);
+    let svg = line_plot(&title, "training episodes", "success rate", &series)?;
     Ok(atomic_file::write(
         &out.join("plots/compare.svg"),
         svg.as_bytes(),

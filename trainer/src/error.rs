@@ -45,6 +45,9 @@ pub enum TrainError {
     /// Some seeds of a sweep failed (each is recorded in sweep.md with its error).
     #[error("{failed} of {total} seeds failed (see sweep.md)")]
     SeedsFailed { failed: usize, total: usize },
+    /// A plot could not be drawn.
+    #[error("plot: {0}")]
+    Plot(String),
     /// policy-core refused a blob.
     #[error("{what} is not a valid policy blob: {problem}")]
     Blob { what: String, problem: String },

@@ -1,7 +1,9 @@
-//! The trainer's one plotting module: minimal SVG line plots (success rate against
-//! training episodes) for run directories and comparisons, no dependencies.
+//! The trainer's learning curves (success rate against training episodes) for run
+//! directories and comparisons, drawn with plotters.
 
-use std::fmt::Write;
+use plotters::prelude::*;
+
+use crate::error::{Result, TrainError};
 
 /// One named series of (x, y) points, y in [0, 1].
 pub struct Series {
@@ -9,144 +11,70 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-const COLOURS: [&str; 6] = [
-    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
+const SIZE: (u32, u32) = (760, 420);
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
 ];
 
-/// The plot area inside the SVG document: pixel size, margins, and the x range.
-struct Frame {
-    w: f64,
-    h: f64,
-    left: f64,
-    right: f64,
-    top: f64,
-    bottom: f64,
-    x_max: f64,
-}
-
-impl Frame {
-    fn px(&self, x: f64) -> f64 {
-        self.left + (self.w - self.left - self.right) * x / self.x_max
-    }
-    fn py(&self, y: f64) -> f64 {
-        self.top + (self.h - self.top - self.bottom) * (1.0 - y.clamp(0.0, 1.0))
-    }
-
-    /// Grid lines with percent labels, x ticks, both axes and their labels.
-    fn axes(&self, svg: &mut String, x_label: &str, y_label: &str) {
-        let (w, h, left, right, top, bottom) =
-            (self.w, self.h, self.left, self.right, self.top, self.bottom);
-        for k in 0..=5 {
-            let y = k as f64 / 5.0;
-            let _ = write!(
-                svg,
-                r##"<line x1="{l}" x2="{r}" y1="{y0}" y2="{y0}" stroke="#ddd"/><text x="{t}" y="{y1}" text-anchor="end">{p}%</text>"##,
-                l = left,
-                r = w - right,
-                y0 = self.py(y),
-                t = left - 6.0,
-                y1 = self.py(y) + 4.0,
-                p = (y * 100.0) as u32
-            );
-            let x = self.x_max * k as f64 / 5.0;
-            let _ = write!(
-                svg,
-                r#"<text x="{}" y="{}" text-anchor="middle">{:.0}</text>"#,
-                self.px(x),
-                h - bottom + 18.0,
-                x
-            );
-        }
-        let _ = write!(
-            svg,
-            r#"<line x1="{left}" x2="{left}" y1="{top}" y2="{}" stroke="black"/><line x1="{left}" x2="{}" y1="{}" y2="{}" stroke="black"/>"#,
-            h - bottom,
-            w - right,
-            h - bottom,
-            h - bottom
-        );
-        let _ = write!(
-            svg,
-            r#"<text x="{}" y="{}" text-anchor="middle">{}</text>"#,
-            (w - right + left) / 2.0,
-            h - 12.0,
-            escape(x_label)
-        );
-        let _ = write!(
-            svg,
-            r#"<text transform="translate(16,{}) rotate(-90)" text-anchor="middle">{}</text>"#,
-            (h - bottom + top) / 2.0,
-            escape(y_label)
-        );
-    }
-
-    /// Series `i` as a polyline with its legend entry.
-    fn series(&self, svg: &mut String, i: usize, s: &Series) {
-        let colour = COLOURS[i % COLOURS.len()];
-        let path: Vec<String> = s
-            .points
-            .iter()
-            .map(|(x, y)| format!("{:.1},{:.1}", self.px(*x), self.py(*y)))
-            .collect();
-        let _ = write!(
-            svg,
-            r#"<polyline fill="none" stroke="{colour}" stroke-width="2" points="{}"/>"#,
-            path.join(" ")
-        );
-        let ly = self.top + 18.0 * i as f64 + 10.0;
-        let x = self.w - self.right;
-        let _ = write!(
-            svg,
-            r#"<line x1="{}" x2="{}" y1="{ly}" y2="{ly}" stroke="{colour}" stroke-width="3"/><text x="{}" y="{}">{}</text>"#,
-            x + 10.0,
-            x + 30.0,
-            x + 36.0,
-            ly + 4.0,
-            escape(&s.name)
-        );
-    }
-}
-
-/// Renders `series` as an SVG document with axes, a legend and a title.
-pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> String {
+/// An SVG document with one line per series, y in percent.
+///
+/// # Errors
+/// [`TrainError::Plot`] if plotters cannot draw it.
+pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<String> {
     let x_max = series
         .iter()
         .flat_map(|s| s.points.iter().map(|p| p.0))
         .fold(1.0f64, f64::max);
-    let frame = Frame {
-        w: 720.0,
-        h: 420.0,
-        left: 60.0,
-        right: 170.0,
-        top: 40.0,
-        bottom: 50.0,
-        x_max,
-    };
-    let (w, h) = (frame.w, frame.h);
-    let mut svg = String::new();
-    let _ = write!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = write!(svg, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
-    let _ = write!(
-        svg,
-        r#"<text x="{}" y="22" font-size="15" text-anchor="middle">{}</text>"#,
-        (w - frame.right + frame.left) / 2.0,
-        escape(title)
-    );
-    frame.axes(&mut svg, x_label, y_label);
-    for (i, s) in series.iter().enumerate() {
-        frame.series(&mut svg, i, s);
-    }
-    svg.push_str("</svg>\n");
-    svg
+    let mut text = String::new();
+    draw(&mut text, (title, x_label, y_label), series, x_max)
+        .map_err(|e| TrainError::Plot(e.to_string()))?;
+    Ok(text)
 }
 
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
+fn draw(
+    text: &mut String,
+    (title, x_label, y_label): (&str, &str, &str),
+    series: &[Series],
+    x_max: f64,
+) -> std::result::Result<(), Box<dyn std::error::Error>> {
+    let root = SVGBackend::with_string(text, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 16))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(52)
+        .build_cartesian_2d(0f64..x_max, 0f64..100.5f64)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .y_label_formatter(&|y| format!("{y:.0}%"))
+        .draw()?;
+    for (k, s) in series.iter().enumerate() {
+        let colour = COLOURS[k % COLOURS.len()];
+        let points = s
+            .points
+            .iter()
+            .map(|&(x, y)| (x, 100.0 * y.clamp(0.0, 1.0)));
+        chart
+            .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
+            .label(s.name.as_str())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()?;
+    root.present()?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -154,24 +82,21 @@ mod tests {
     use super::*;
 
     #[test]
-    fn plot_contains_every_series_and_escapes_text() {
-        let svg = line_plot(
-            "a < b",
-            "episodes",
-            "success",
-            &[
-                Series {
-                    name: "one".into(),
-                    points: vec![(0.0, 0.0), (10.0, 1.0)],
-                },
-                Series {
-                    name: "two".into(),
-                    points: vec![(5.0, 0.5)],
-                },
-            ],
-        );
-        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-        assert_eq!(svg.matches("<polyline").count(), 2);
-        assert!(svg.contains("a &lt; b") && svg.contains(">one<") && svg.contains(">two<"));
+    fn one_path_per_series_and_the_labels_are_in_the_document() {
+        let series = [
+            Series {
+                name: "approach (rolling)".into(),
+                points: vec![(0.0, 0.1), (10.0, 0.5), (20.0, 0.97)],
+            },
+            Series {
+                name: "choreographer (rolling)".into(),
+                points: vec![(20.0, 0.2), (40.0, 0.99)],
+            },
+        ];
+        let svg = line_plot("run", "training episodes", "success rate", &series).unwrap();
+        assert!(svg.starts_with("<svg"), "{}", &svg[..40]);
+        assert!(svg.contains("approach (rolling)") && svg.contains("choreographer (rolling)"));
+        assert!(svg.contains("training episodes") && svg.contains("success rate"));
+        assert!(svg.matches("<polyline").count() >= 2, "one line per series");
     }
 }

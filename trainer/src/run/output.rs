@@ -218,7 +218,7 @@ impl Metrics {
             config.object.name(),
             config.strategy.name()
         );
-        let svg = line_plot(&title, "training episodes", "success rate", &self.series);
+        let svg = line_plot(&title, "training episodes", "success rate", &self.series)?;
         Ok(atomic_file::write(
             &out.join("plots/success.svg"),
             svg.as_bytes(),
