@@ -110,3 +110,45 @@ pub fn report(
             .collect(),
     }
 }
+
+/// The expert as a narrated controller: its action, and its phase as the behaviour.
+struct NarratedExpert(Expert);
+
+impl sim_harness::render::record::Narrated for NarratedExpert {
+    fn reset(&mut self) {}
+
+    fn decide(&mut self, input: &[f32; 28]) -> ([f32; 5], sim_harness::render::record::Decision) {
+        let decision = sim_harness::render::record::Decision {
+            behaviour: Some(self.0.phase(input).name()),
+            probability: None,
+        };
+        (self.0.act(input), decision)
+    }
+}
+
+/// Renders the first `n` episodes of [`evaluate_expert`]'s sequence (same seeds) to `out`
+/// (`.gif`, `.mp4` or a PNG directory), the overlay naming the expert's phase.
+///
+/// # Errors
+/// A simulator error, or the renderer's (no offscreen OpenGL, a bad output path).
+pub fn render_expert(
+    (task, object): (Task, Object),
+    seed: u64,
+    align_yaw: bool,
+    n: usize,
+    out: &std::path::Path,
+) -> crate::error::Result<()> {
+    let scene = Scene::load(object)?;
+    let config = ExpertConfig {
+        align_yaw_enabled: align_yaw,
+        ..ExpertConfig::default()
+    };
+    let mut expert = NarratedExpert(Expert::new(object, scene.initial().height_offset, config));
+    let seeds: Vec<u64> = (0..n as u64).map(|i| episode_seed(seed, i)).collect();
+    let options = sim_harness::render::RenderOptions::default();
+    let report =
+        sim_harness::render::render_episodes(&scene, task, &seeds, &mut expert, out, &options)
+            .map_err(|e| crate::error::TrainError::Render(e.to_string()))?;
+    eprintln!("{}", report.summary(out, &options));
+    Ok(())
+}

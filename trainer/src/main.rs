@@ -174,6 +174,10 @@ enum Command {
         /// Do not turn the gripper to the block's yaw.
         #[arg(long)]
         no_yaw: bool,
+        /// Also render the first three episodes (same seeds) to this `.gif`, `.mp4` or new
+        /// PNG directory, the overlay naming the expert's phase.
+        #[arg(long)]
+        render: Option<PathBuf>,
     },
 }
 
@@ -390,7 +394,12 @@ fn render_evaluation(
 }
 
 /// `trainer expert`: the hand-engineered expert's success.
-fn expert_run(common: Common, episodes: usize, no_yaw: bool) -> Result<()> {
+fn expert_run(
+    common: Common,
+    episodes: usize,
+    no_yaw: bool,
+    render: Option<PathBuf>,
+) -> Result<()> {
     let report = evaluate_expert(
         common.task,
         common.object,
@@ -405,7 +414,18 @@ fn expert_run(common: Common, episodes: usize, no_yaw: bool) -> Result<()> {
         report.object,
         if report.yaw_alignment { "on" } else { "off" }
     );
-    print_report(&label, &report, common.out.as_deref())
+    print_report(&label, &report, common.out.as_deref())?;
+    if let Some(out) = render {
+        let n = sim_harness::render::EVAL_RENDER_EPISODES.min(episodes.max(1));
+        trainer::expert_eval::render_expert(
+            (common.task, common.object),
+            common.seed,
+            !no_yaw,
+            n,
+            &out,
+        )?;
+    }
+    Ok(())
 }
 
 /// `trainer sweep`: prints the table; fails (after writing every report) when a seed did.
@@ -478,7 +498,8 @@ fn run(cli: Cli) -> Result<()> {
             common,
             episodes,
             no_yaw,
-        } => expert_run(common, episodes, no_yaw),
+            render,
+        } => expert_run(common, episodes, no_yaw, render),
     }
 }
 

@@ -175,3 +175,24 @@ fn phases_follow_the_episode_in_order() {
         vec![Behaviour::Approach, Behaviour::Grasp, Behaviour::Retract]
     );
 }
+
+#[test]
+fn the_expert_renders_to_a_gif_and_a_bad_path_leaves_nothing() {
+    use sim_harness::{Object, Task};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("expert.gif");
+    trainer::expert_eval::render_expert((Task::Rotated, Object::Cube), 1, true, 1, &out)
+        .expect("render the expert");
+    let bytes = std::fs::read(&out).expect("gif written");
+    assert!(bytes.starts_with(b"GIF89a"), "not a GIF");
+    assert!(
+        bytes.len() > 10_000,
+        "{} bytes: frames missing",
+        bytes.len()
+    );
+    let missing = dir.path().join("no-such-dir").join("expert.gif");
+    let err =
+        trainer::expert_eval::render_expert((Task::Rotated, Object::Cube), 1, true, 1, &missing);
+    assert!(err.is_err(), "a missing directory is an error");
+    assert!(!missing.exists());
+}
