@@ -2,6 +2,9 @@
 //! a stage's end, inside the choreographer) continues to exactly the result of the run that
 //! was never stopped: same summary apart from times, same metrics, same weights.
 
+mod common;
+
+use common::summary_without_times;
 use std::path::Path;
 
 use sim_harness::{Object, Task};
@@ -44,22 +47,6 @@ fn config(dir: &Path) -> RunConfig {
         resume: false,
         halt_after: None,
     }
-}
-
-/// summary.json without the fields that measure time.
-fn summary_without_times(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
-    let mut json: serde_json::Value = serde_json::from_str(&text).expect("summary parses");
-    let map = json.as_object_mut().expect("an object");
-    for key in [
-        "wall_clock_s",
-        "env_time_s",
-        "train_env_time_s",
-        "eval_wall_s",
-    ] {
-        assert!(map.remove(key).is_some(), "summary lacks {key}");
-    }
-    json
 }
 
 fn read(dir: &Path, file: &str) -> Vec<u8> {

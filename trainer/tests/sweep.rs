@@ -2,6 +2,9 @@
 //! pipeline, one row per seed, a failing seed recorded without stopping the others, and a
 //! partial sweep resumed without redoing finished seeds.
 
+mod common;
+
+use common::summary_without_times;
 use std::path::Path;
 use std::process::Command;
 
@@ -68,22 +71,6 @@ fn records(out: &Path) -> Vec<std::collections::HashMap<String, String>> {
 
 fn read(path: &Path) -> Vec<u8> {
     std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-/// A run's summary.json without the fields that measure time.
-fn summary_without_times(dir: &Path) -> serde_json::Value {
-    let mut json: serde_json::Value =
-        serde_json::from_slice(&read(&dir.join("summary.json"))).expect("summary parses");
-    let map = json.as_object_mut().expect("an object");
-    for key in [
-        "wall_clock_s",
-        "env_time_s",
-        "train_env_time_s",
-        "eval_wall_s",
-    ] {
-        map.remove(key);
-    }
-    json
 }
 
 #[test]
