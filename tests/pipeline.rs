@@ -31,6 +31,7 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
         },
         eval_every: 5,
         periodic_eval_episodes: 4,
+        evidence_offset: 10_000,
         final_eval_episodes: 10,
         choreographer: true,
         behaviours_from: None,

@@ -102,7 +102,7 @@ pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
                 expert,
                 seed,
             })?;
-            trainer.train(&BcHooks::eval(eval_every, &hook))?;
+            trainer.train(&BcHooks::eval(eval_every, &hook), None)?;
             let final_success = evaluation(final_episodes)
                 .report(&blob(&trainer.model)?)?
                 .success_rate;

@@ -45,6 +45,9 @@ pub enum TrainError {
     /// Some seeds of a sweep failed (each is recorded in sweep.md with its error).
     #[error("{failed} of {total} seeds failed (see sweep.md)")]
     SeedsFailed { failed: usize, total: usize },
+    /// A stopping rule was configured with a threshold or confidence it cannot use.
+    #[error("stopping rule: {0}")]
+    Stopping(#[from] crate::stopping::StoppingError),
     /// A plot could not be drawn.
     #[error("plot: {0}")]
     Plot(String),

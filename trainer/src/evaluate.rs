@@ -36,6 +36,11 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
+    /// The successful episodes.
+    pub fn successes(&self) -> usize {
+        (self.success_rate * self.episodes as f64).round() as usize
+    }
+
     /// The success rate, interval, faults and simulator time of `results`.
     pub fn from_results(results: &[EpisodeResult]) -> EvalReport {
         let n = results.len();

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use sim_harness::{Object, Task};
-use trainer::a3c::{A3cConfig, Reward, Schedule};
+use trainer::a3c::{A3cConfig, Reward, Schedule, StopRule};
 use trainer::bc::{BcConfig, Strategy};
 use trainer::error::{Result, TrainError};
 use trainer::expert_eval::{ExpertReport, evaluate_expert};
@@ -53,6 +53,14 @@ struct Train {
     /// Episode budget of each behaviour-cloning stage.
     #[arg(long, default_value_t = BcConfig::default().stage_budget)]
     stage_budget: usize,
+    /// Episode budget of the pipeline stage after the heads (the learnt heads sequenced by
+    /// the expert, DAgger on all of them; stops when a deterministic evaluation's lower
+    /// bound clears 99 %); 0 turns it off.
+    #[arg(long, default_value_t = BcConfig::default().pipeline_budget)]
+    pipeline_budget: usize,
+    /// How the choreographer's periodic evaluations end training.
+    #[arg(long, value_enum, default_value = "lower-bound")]
+    stop_rule: StopRule,
     /// Discount of the choreographer [default: 0.5 for dense rewards, which are immediate;
     /// 0.99 for sparse ones, which must reach back across the episode].
     #[arg(long)]
@@ -72,8 +80,14 @@ struct Train {
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     #[arg(long, default_value_t = 100)]
     eval_every: usize,
-    #[arg(long, default_value_t = 100)]
+    /// Episodes of each periodic evaluation of the choreographer (the most its stopping
+    /// rule looks at: with no failure, 299 support 99 % at 95 % confidence).
+    #[arg(long, default_value_t = 300)]
     periodic_eval_episodes: usize,
+    /// First evaluation episode of the stopping rules' evaluations; at or beyond
+    /// `--eval-episodes` they are independent of the final evaluation.
+    #[arg(long, default_value_t = 10_000)]
+    evidence_offset: usize,
     #[arg(long, default_value_t = 1000)]
     eval_episodes: usize,
     /// Run directory.
@@ -191,6 +205,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
     let threads = threads(train.common.threads);
     let bc = BcConfig {
         stage_budget: train.stage_budget,
+        pipeline_budget: train.pipeline_budget,
         ..BcConfig::default()
     };
     let defaults = A3cConfig::for_reward(train.reward);
@@ -200,6 +215,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         self_imitation: train.self_imitation.unwrap_or(defaults.self_imitation),
         schedule: train.schedule,
         persistence: train.persistence.unwrap_or(defaults.persistence),
+        stop_rule: train.stop_rule,
         ..defaults
     };
     let config = RunConfig {
@@ -213,6 +229,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         a3c,
         eval_every: train.eval_every,
         periodic_eval_episodes: train.periodic_eval_episodes,
+        evidence_offset: train.evidence_offset,
         final_eval_episodes: train.eval_episodes,
         choreographer,
         behaviours_from: from,

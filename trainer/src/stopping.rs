@@ -159,8 +159,9 @@ pub struct StoppingRule {
     pub confidence: f64,
 }
 
-/// What justified a stop: the evaluation and its lower bound.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// A deterministic evaluation and its lower bound: what justified a stop, or what the
+/// shipped weights were judged on.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Evidence {
     pub successes: usize,
     pub episodes: usize,
@@ -194,6 +195,28 @@ pub enum Refusal {
     },
     #[error(transparent)]
     Invalid(#[from] StoppingError),
+}
+
+/// An evaluation judged by a rule: its evidence and whether the rule stops on it.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Verdict {
+    pub evidence: Evidence,
+    pub stops: bool,
+}
+
+impl Evidence {
+    /// The evidence's success rate.
+    pub fn rate(&self) -> f64 {
+        self.successes as f64 / self.episodes.max(1) as f64
+    }
+
+    /// Whether `rate` (measured on other episodes) lies in this evidence's two-sided 95 %
+    /// Wilson interval: the test that a fresh evaluation agrees with what a stage stopped
+    /// on.
+    pub fn admits(&self, rate: f64) -> bool {
+        let [lo, hi] = crate::stats::wilson95(self.successes, self.episodes);
+        (lo..=hi).contains(&rate)
+    }
 }
 
 impl StoppingRule {
@@ -236,6 +259,44 @@ impl StoppingRule {
     /// [`StoppingError::Unreachable`] for a threshold too close to 1.
     pub fn min_episodes(&self) -> Result<usize, StoppingError> {
         min_episodes(self.threshold, 0, self.confidence)
+    }
+
+    /// The most failures an evaluation of `episodes` may have and still stop the rule;
+    /// `None` when even a clean one is too small. An evaluation run in chunks can give up
+    /// as soon as its failures pass this (the bound only falls with more failures).
+    ///
+    /// # Errors
+    /// [`StoppingError::Unreachable`] for a threshold too close to 1.
+    pub fn allowed_failures(&self, episodes: usize) -> Result<Option<usize>, StoppingError> {
+        let mut allowed = None;
+        for failures in 0..=episodes {
+            if min_episodes(self.threshold, failures, self.confidence)? > episodes {
+                break;
+            }
+            allowed = Some(failures);
+        }
+        Ok(allowed)
+    }
+
+    /// `successes` of `episodes` judged: the evidence (always) and whether it stops.
+    ///
+    /// # Errors
+    /// [`StoppingError`] for `successes > episodes`.
+    pub fn judge(&self, successes: usize, episodes: usize) -> Result<Verdict, StoppingError> {
+        let (evidence, stops) = match self.check(successes, episodes) {
+            Ok(evidence) => (evidence, true),
+            Err(Refusal::Invalid(e)) => return Err(e),
+            Err(_) => {
+                let lower_bound = clopper_pearson_lower(successes, episodes, self.confidence)?;
+                let evidence = Evidence {
+                    successes,
+                    episodes,
+                    lower_bound,
+                };
+                (evidence, false)
+            }
+        };
+        Ok(Verdict { evidence, stops })
     }
 
     /// Stop (with the evidence) or refuse (with the reason) on `successes` of `episodes`

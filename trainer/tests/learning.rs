@@ -6,9 +6,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim_harness::{Object, Scene, Task};
 use trainer::a3c::{self, A3cConfig, A3cHooks, A3cSetup};
-use trainer::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, Strategy};
+use trainer::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, PIPELINE, Strategy};
+use trainer::evaluate::{Evaluation, Sequencing};
 use trainer::expert::{Expert, ExpertConfig};
 use trainer::model::{self, Model};
+use trainer::stopping::{StoppingRule, Verdict};
 
 fn scene_and_expert() -> (Scene, Expert) {
     let scene = Scene::load(Object::Cube).expect("provisioned scene (run `cargo xtask setup`)");
@@ -198,7 +200,7 @@ fn same_seed_with_one_thread_gives_identical_weights() {
             ..small_bc()
         };
         let mut bc = bc_trainer(&scene, expert, Strategy::SeparateFreeze, config, 11);
-        bc.train(&BcHooks::none()).expect("train");
+        bc.train(&BcHooks::none(), None).expect("train");
         choreographer(&scene, &expert, &bc.model, 4, 11, bc.episodes_used);
         [Part::Features, Part::Head(Head::Retract), Part::Arbiter]
             .map(|p| bc.model.snapshot(p).expect("snapshot"))
@@ -237,4 +239,107 @@ fn one_a3c_worker_trains_every_episode_in_order_and_only_the_arbiter_changes() {
         model.snapshot(Part::Head(Head::Grasp)).expect("snapshot")
     );
     assert_ne!(arbiter, model.snapshot(Part::Arbiter).expect("snapshot"));
+}
+
+/// A heads check as the run builds it: the model's behaviours sequenced by the expert,
+/// `episodes` deterministic evaluation episodes, judged by `rule`; counts its calls.
+fn heads_check<'a>(
+    scene: &'a Scene,
+    expert: Expert,
+    rule: StoppingRule,
+    episodes: usize,
+    calls: &'a std::sync::atomic::AtomicUsize,
+) -> impl Fn(&Model) -> trainer::error::Result<Verdict> + Sync + 'a {
+    move |model: &Model| {
+        calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let checkpoint = model.checkpoint(
+            ModelKind::Behaviours,
+            export::Meta::untrained("rotated", "cube", model::OBS_CLIP),
+        )?;
+        let blob = export::encode(&checkpoint, export::Precision::F32)?;
+        let report = Evaluation {
+            scene,
+            task: Task::Rotated,
+            sequencing: Sequencing::Expert(expert),
+            seed: 3,
+            episodes,
+            offset: 10_000,
+            threads: 1,
+        }
+        .report(&blob)?;
+        Ok(rule.judge(report.successes(), report.episodes)?)
+    }
+}
+
+#[test]
+fn heads_short_of_the_evidence_are_trained_on_and_not_passed_on_as_proven() {
+    // Heads cloned on a handful of episodes, judged against 99 % on 300 episodes: the real
+    // evaluation cannot clear it, so the pipeline stage keeps gathering DAgger data until
+    // its budget is spent and records the shortfall.
+    let (scene, expert) = scene_and_expert();
+    let config = BcConfig {
+        stage_budget: 6,
+        pipeline_budget: 8,
+        pipeline_window: 1,
+        heads_evidence_episodes: 300,
+        ..small_bc()
+    };
+    let mut bc = bc_trainer(&scene, expert, Strategy::SeparateFreeze, config, 3);
+    let rule = bc.config.heads_rule().expect("rule");
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let check = heads_check(&scene, expert, rule, 300, &calls);
+    let before = bc
+        .model
+        .snapshot(Part::Head(Head::Grasp))
+        .expect("snapshot");
+    bc.train(&BcHooks::none(), Some(&check)).expect("train");
+    let pipeline = bc.stages.last().expect("stages");
+    assert_eq!(pipeline.head, PIPELINE);
+    assert_eq!(pipeline.episodes, 8, "the budget is spent");
+    assert!(!pipeline.saturated, "a refused stage is not saturated");
+    let verdict = bc.heads_evidence.expect("the stage asked for evidence");
+    assert!(!verdict.stops);
+    assert!(verdict.evidence.lower_bound < 0.99);
+    // Only windows of successes are judged: fewer checks than episodes unless all passed.
+    let successes = bc
+        .log
+        .iter()
+        .filter(|l| l.stage == PIPELINE && l.stage_success);
+    assert_eq!(
+        calls.load(std::sync::atomic::Ordering::SeqCst),
+        successes.count()
+    );
+    // Every head trained in the stage (features frozen), not just retract.
+    assert_ne!(
+        before,
+        bc.model
+            .snapshot(Part::Head(Head::Grasp))
+            .expect("snapshot")
+    );
+}
+
+#[test]
+fn the_pipeline_stage_stops_on_evidence_that_clears_its_rule() {
+    // A lenient rule (50 % at 60 % confidence on 20 episodes) that decent heads clear: the
+    // stage stops at its first judged window and keeps the verdict it stopped on.
+    let (scene, expert) = scene_and_expert();
+    let config = BcConfig {
+        pipeline_budget: 60,
+        pipeline_window: 3,
+        heads_threshold: 0.5,
+        heads_confidence: 0.6,
+        ..small_bc()
+    };
+    let mut bc = bc_trainer(&scene, expert, Strategy::SeparateFreeze, config, 3);
+    let rule = bc.config.heads_rule().expect("rule");
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let check = heads_check(&scene, expert, rule, 20, &calls);
+    bc.train(&BcHooks::none(), Some(&check)).expect("train");
+    let pipeline = bc.stages.last().expect("stages");
+    assert_eq!(pipeline.head, PIPELINE);
+    let verdict = bc.heads_evidence.expect("judged");
+    assert!(verdict.stops, "{verdict:?}");
+    assert!(pipeline.saturated);
+    assert!(pipeline.episodes < 60, "stopped before the budget");
+    assert_eq!(calls.load(std::sync::atomic::Ordering::SeqCst), 1);
 }

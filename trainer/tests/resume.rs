@@ -39,6 +39,7 @@ fn config(dir: &Path) -> RunConfig {
         },
         eval_every: 10,
         periodic_eval_episodes: 4,
+        evidence_offset: 10_000,
         final_eval_episodes: 10,
         choreographer: true,
         behaviours_from: None,

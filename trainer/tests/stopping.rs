@@ -156,3 +156,33 @@ fn the_bound_overstates_the_rate_no_more_often_than_promised() {
         .sum();
     assert!(miss > 0.02, "{miss}");
 }
+
+#[test]
+fn an_evaluation_in_chunks_may_give_up_once_its_failures_pass_what_the_rule_allows() {
+    let rule = StoppingRule::new(0.99, 0.95).expect("valid rule");
+    // 299 clean episodes support 99 %; one failure needs 473 episodes, five need 1049.
+    assert_eq!(rule.allowed_failures(100), Ok(None));
+    assert_eq!(rule.allowed_failures(300), Ok(Some(0)));
+    assert_eq!(rule.allowed_failures(472), Ok(Some(0)));
+    assert_eq!(rule.allowed_failures(473), Ok(Some(1)));
+    assert_eq!(rule.allowed_failures(1049), Ok(Some(5)));
+}
+
+#[test]
+fn a_verdict_keeps_its_evidence_whether_or_not_it_stops() {
+    let rule = StoppingRule::new(0.99, 0.95).expect("valid rule");
+    let pass = rule.judge(300, 300).expect("valid counts");
+    assert!(pass.stops);
+    assert_eq!(
+        (pass.evidence.successes, pass.evidence.episodes),
+        (300, 300)
+    );
+    let refused = rule.judge(99, 100).expect("valid counts");
+    assert!(!refused.stops, "99/100 cannot support 99 %");
+    assert!((refused.evidence.lower_bound - 0.953_440_188_546).abs() < 1e-9);
+    assert!(matches!(rule.judge(5, 4), Err(StoppingError::Count { .. })));
+    // The final evaluation agrees with 300/300 (Wilson 95 %: 98.7–100 %) at 99.5 %, not
+    // at 98 %.
+    assert!(pass.evidence.admits(0.995));
+    assert!(!pass.evidence.admits(0.98));
+}

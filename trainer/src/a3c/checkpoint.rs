@@ -34,6 +34,9 @@ pub struct ChoreoProgress {
     pub recent: Vec<bool>,
     pub evaluations: Vec<(usize, f64)>,
     pub best_success: Option<f64>,
+    /// The evaluation of the arbiter kept in `best` (what ships without a later one).
+    #[serde(default)]
+    pub best_evidence: Option<crate::stopping::Verdict>,
     /// Each worker's generator after its last finished episode.
     pub rngs: Vec<ChaCha8Rng>,
     pub env_time_s: f64,
@@ -72,6 +75,7 @@ impl State {
                 recent: Vec::new(),
                 evaluations: Vec::new(),
                 best_success: None,
+                best_evidence: None,
                 updates_per_worker: vec![0; rngs.len()],
                 rngs,
                 env_time_s: 0.0,

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::stopping::{StoppingError, StoppingRule, Verdict};
+
 /// The paper's two reward conditions (section IV).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -24,6 +26,20 @@ pub enum Schedule {
     OnCompletion,
 }
 
+/// How the choreographer's periodic deterministic evaluations end training.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum StopRule {
+    /// One evaluation's lower confidence bound (at `stop_confidence`) reaches `threshold`;
+    /// the evaluated weights are the ones shipped. Without a stop, the evaluation with the
+    /// best lower bound is shipped.
+    LowerBound,
+    /// The last `stop_evaluations` evaluations each reach `threshold`, and the best
+    /// evaluation's weights ship (the first version's rule: on 100-episode evaluations it
+    /// selects luck).
+    Consecutive,
+}
+
 /// A3C hyperparameters, in one place.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct A3cConfig {
@@ -41,6 +57,9 @@ pub struct A3cConfig {
     pub window: usize,
     pub threshold: f64,
     pub stop_evaluations: usize,
+    pub stop_rule: StopRule,
+    /// Confidence of [`StopRule::LowerBound`]'s one-sided lower bound.
+    pub stop_confidence: f64,
     pub reward: Reward,
     pub schedule: Schedule,
     /// Reward for success at the end of the episode (both conditions).
@@ -82,6 +101,8 @@ impl Default for A3cConfig {
             window: 100,
             threshold: 0.99,
             stop_evaluations: 2,
+            stop_rule: StopRule::LowerBound,
+            stop_confidence: 0.95,
             reward: Reward::Dense,
             schedule: Schedule::EveryStep,
             success_reward: 2.0,
@@ -110,12 +131,39 @@ impl A3cConfig {
         window.len() == self.window && rolling >= self.threshold
     }
 
-    /// The stopping rule with periodic evaluations: the deterministic policy (what ships)
-    /// reached `threshold` in each of the last `stop_evaluations` `evaluations`
-    /// ((episode, success), oldest first).
-    pub fn stops_on_evaluations(&self, evaluations: &[(usize, f64)]) -> bool {
-        let last = &evaluations[evaluations.len().saturating_sub(self.stop_evaluations)..];
-        last.len() == self.stop_evaluations && last.iter().all(|e| e.1 >= self.threshold)
+    /// The stopping rule with periodic evaluations, after the latest one (`latest`, judged
+    /// by [`A3cConfig::stopping_rule`]; `evaluations`: (episode, success), oldest first,
+    /// the latest included). [`StopRule::LowerBound`]: the latest's verdict.
+    /// [`StopRule::Consecutive`]: the deterministic policy reached `threshold` in each of
+    /// the last `stop_evaluations`.
+    pub fn stops_on_evaluations(&self, latest: &Verdict, evaluations: &[(usize, f64)]) -> bool {
+        match self.stop_rule {
+            StopRule::LowerBound => latest.stops,
+            StopRule::Consecutive => {
+                let last = &evaluations[evaluations.len().saturating_sub(self.stop_evaluations)..];
+                last.len() == self.stop_evaluations && last.iter().all(|e| e.1 >= self.threshold)
+            }
+        }
+    }
+
+    /// Whether `candidate` should replace `best` as the arbiter to ship: a higher lower
+    /// bound ([`StopRule::LowerBound`]) or success rate ([`StopRule::Consecutive`]); an
+    /// evaluation that stops the run always does.
+    pub fn improves(&self, candidate: &Verdict, best: Option<&Verdict>) -> bool {
+        let key = |v: &Verdict| match self.stop_rule {
+            StopRule::LowerBound => v.evidence.lower_bound,
+            StopRule::Consecutive => v.evidence.rate(),
+        };
+        candidate.stops && self.stop_rule == StopRule::LowerBound
+            || best.is_none_or(|b| key(candidate) > key(b))
+    }
+
+    /// The rule periodic evaluations are judged by (`threshold` at `stop_confidence`).
+    ///
+    /// # Errors
+    /// [`StoppingError`] for a threshold or confidence outside (0, 1).
+    pub fn stopping_rule(&self) -> Result<StoppingRule, StoppingError> {
+        StoppingRule::new(self.threshold, self.stop_confidence)
     }
 
     /// The defaults for `reward`, in one place. Dense (the `Default`): short horizon

@@ -27,7 +27,7 @@ use sim_harness::seeds::{Stream, episode_seed};
 use sim_harness::{Scene, Task};
 
 pub use checkpoint::{ChoreoLog, ChoreoProgress, Success};
-pub use config::{A3cConfig, Reward, Schedule};
+pub use config::{A3cConfig, Reward, Schedule, StopRule};
 pub use loss::{discounted_returns, gae};
 
 use crate::error::{Result, TrainError};
@@ -35,6 +35,7 @@ use crate::expert::Expert;
 use crate::model::Model;
 use crate::optim::ResumableAdamW;
 use crate::resume::Tensors;
+use crate::stopping::Verdict;
 use checkpoint::State;
 use worker::{Shared, worker_loop};
 
@@ -47,10 +48,13 @@ pub struct ChoreoResult {
     pub updates_per_worker: Vec<usize>,
     /// (training episodes, deterministic success) from the periodic evaluations.
     pub evaluations: Vec<(usize, f64)>,
+    /// The evaluation of the arbiter that ships (none without periodic evaluations).
+    pub evidence: Option<Verdict>,
 }
 
-/// Evaluates the current model deterministically (success rate).
-pub type EvalHook<'a> = &'a (dyn Fn(&Model) -> Result<f64> + Sync);
+/// Evaluates the current model deterministically and judges it by
+/// [`A3cConfig::stopping_rule`].
+pub type EvalHook<'a> = &'a (dyn Fn(&Model) -> Result<Verdict> + Sync);
 
 /// Writes a resume checkpoint from the choreographer's progress and tensors (optimiser
 /// moments, best arbiter); the model's weights are read by the hook itself.
@@ -154,5 +158,6 @@ pub fn train(
         log,
         updates_per_worker: record.updates_per_worker,
         evaluations,
+        evidence: record.best_evidence,
     })
 }

@@ -156,9 +156,10 @@ fn periodic(
     // checkpoint is one consistent state.
     let optimiser = shared.optimiser.lock()?;
     if let Some(eval) = eval {
-        let success = eval(shared.model)?;
+        let verdict = eval(shared.model)?;
+        let success = verdict.evidence.rate();
         let mut progress = shared.progress.lock()?;
-        if progress.record.best_success.is_none_or(|b| success > b) {
+        if config.improves(&verdict, progress.record.best_evidence.as_ref()) {
             let copies = shared
                 .model
                 .part_vars(Part::Arbiter)
@@ -166,10 +167,11 @@ fn periodic(
                 .map(|v| v.as_tensor().copy())
                 .collect::<candle_core::Result<Vec<_>>>()?;
             progress.record.best_success = Some(success);
+            progress.record.best_evidence = Some(verdict);
             progress.best = Some(copies);
         }
         progress.record.evaluations.push((episode, success));
-        if config.stops_on_evaluations(&progress.record.evaluations) {
+        if config.stops_on_evaluations(&verdict, &progress.record.evaluations) {
             shared.stop.store(true, Ordering::SeqCst);
         }
     }

@@ -35,6 +35,9 @@ pub struct BcProgress {
     pub rng: ChaCha8Rng,
     /// The stage that was running, if the checkpoint was taken inside one.
     pub stage: Option<StageCursor>,
+    /// The pipeline stage's verdict on the heads (see [`BcTrainer::heads_evidence`]).
+    #[serde(default)]
+    pub heads_evidence: Option<crate::stopping::Verdict>,
 }
 
 /// A stage to continue instead of starting: its cursor and optimiser state.
@@ -67,6 +70,7 @@ impl BcTrainer {
             evaluations: self.evaluations.clone(),
             rng: self.rng.clone(),
             stage: stage.cloned(),
+            heads_evidence: self.heads_evidence,
         }
     }
 
@@ -142,6 +146,7 @@ impl BcTrainer {
         trainer.log = progress.log.clone();
         trainer.stages = progress.stages.clone();
         trainer.evaluations = progress.evaluations.clone();
+        trainer.heads_evidence = progress.heads_evidence;
         trainer.learnt = progress
             .learnt
             .iter()

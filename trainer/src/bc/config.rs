@@ -3,6 +3,8 @@
 use policy_core::arch::Head;
 use serde::{Deserialize, Serialize};
 
+use crate::stopping::{StoppingError, StoppingRule};
+
 /// The five strategies of the paper's Table I.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -71,6 +73,32 @@ pub struct BcConfig {
     /// Sample the learner's actions in training rollouts (else tanh(mean), as deployed, so
     /// a stage's success is the deployed behaviour's success).
     pub explore: bool,
+    /// After the per-head stages, a pipeline stage of at most this many episodes (0:
+    /// none): the learnt heads drive every phase, sequenced by the expert (what the
+    /// choreographer builds on), the expert labels every visited state, and every head
+    /// trains on its aggregated data with the features frozen (DAgger on the composed
+    /// behaviours). The per-head stages judge each head in isolation; this stage gathers
+    /// data where the heads fail one another (a grasp from where approach really stops).
+    pub pipeline_budget: usize,
+    /// The pipeline stage asks for evidence each time this many of its episodes in a row
+    /// have succeeded (the window starts afresh after a refusal).
+    pub pipeline_window: usize,
+    /// The pipeline stage stops when the expert-sequenced heads' lower confidence bound,
+    /// on a deterministic evaluation of up to `heads_evidence_episodes`, reaches this.
+    pub heads_threshold: f64,
+    pub heads_evidence_episodes: usize,
+    /// Confidence of that lower bound (one-sided).
+    pub heads_confidence: f64,
+}
+
+impl BcConfig {
+    /// The rule the pipeline stage stops on.
+    ///
+    /// # Errors
+    /// [`StoppingError`] for a threshold or confidence outside (0, 1).
+    pub fn heads_rule(&self) -> Result<StoppingRule, StoppingError> {
+        StoppingRule::new(self.heads_threshold, self.heads_confidence)
+    }
 }
 
 impl BcConfig {
@@ -93,6 +121,11 @@ impl Default for BcConfig {
             threshold: 0.97,
             stage_budget: 400,
             explore: false,
+            pipeline_budget: 400,
+            pipeline_window: 50,
+            heads_threshold: 0.99,
+            heads_evidence_episodes: 300,
+            heads_confidence: 0.95,
         }
     }
 }

@@ -26,6 +26,8 @@ pub(super) struct Dagger<'a> {
     pub stage: Option<Head>,
     /// Sample the learner's actions (else tanh of the mean, as deployed).
     pub explore: bool,
+    /// Every learnt head drives its own phase (the pipeline stage), whatever the strategy.
+    pub composing: bool,
     pub rng: &'a mut ChaCha8Rng,
     pub data: &'a mut Datasets,
     /// The phase of the state last acted on.
@@ -86,7 +88,10 @@ impl Agent for Dagger<'_> {
             None => Ok(label),
             Some(Head::EndToEnd) => learner(Head::EndToEnd, self.explore, self),
             Some(h) if h == phase.head() => learner(h, self.explore, self),
-            Some(_) if self.strategy.sequential() && self.learnt.contains(&phase.head()) => {
+            Some(_)
+                if (self.composing || self.strategy.sequential())
+                    && self.learnt.contains(&phase.head()) =>
+            {
                 learner(phase.head(), false, self)
             }
             Some(_) => Ok(label),
@@ -129,7 +134,7 @@ impl<'a> Dagger<'a> {
         strategy: Strategy,
         learnt: &'a [Head],
         stage: Option<Head>,
-        explore: bool,
+        (explore, composing): (bool, bool),
         rng: &'a mut ChaCha8Rng,
         data: &'a mut Datasets,
     ) -> Dagger<'a> {
@@ -140,6 +145,7 @@ impl<'a> Dagger<'a> {
             learnt,
             stage,
             explore,
+            composing,
             rng,
             data,
             phase: Behaviour::Approach,

@@ -15,6 +15,7 @@
 pub mod checkpoint;
 pub mod config;
 mod episode;
+mod pipeline;
 mod update;
 
 use candle_nn::ParamsAdamW;
@@ -27,12 +28,14 @@ use sim_harness::{FetchEnv, Scene, Task};
 
 pub use checkpoint::{BcProgress, StageCursor};
 pub use config::{BcConfig, Strategy};
+pub use pipeline::{HeadsCheck, PIPELINE};
 
 use crate::error::{Result, TrainError};
 use crate::expert::{Expert, Input};
 use crate::model::Model;
 use crate::optim::ResumableAdamW;
 use crate::resume::Tensors;
+use crate::stopping::Verdict;
 use checkpoint::PendingStage;
 use episode::Dagger;
 use update::{Datasets, Update, normaliser};
@@ -101,6 +104,11 @@ pub struct BcTrainer {
     pub evaluations: Vec<(usize, String, f64)>,
     /// Set when restored from a checkpoint taken inside a stage.
     pending: Option<PendingStage>,
+    /// In the pipeline stage: every learnt head drives its own phase.
+    composing: bool,
+    /// The pipeline stage's last verdict on the expert-sequenced heads (what it stopped
+    /// on, or its last refusal).
+    pub heads_evidence: Option<Verdict>,
 }
 
 /// A stage being trained: its head, optimiser and progress.
@@ -142,6 +150,8 @@ impl BcTrainer {
             learnt: Vec::new(),
             evaluations: Vec::new(),
             pending: None,
+            composing: false,
+            heads_evidence: None,
         })
     }
 
@@ -198,15 +208,19 @@ impl BcTrainer {
         Ok(trainer)
     }
 
-    /// Trains every stage of the strategy that is not learnt yet.
+    /// Trains every stage of the strategy that is not learnt yet, then the pipeline stage
+    /// (judged by `check`; without one it stops on its rolling window alone).
     ///
     /// # Errors
     /// A tensor, simulator or hook error.
-    pub fn train(&mut self, hooks: &BcHooks) -> Result<()> {
+    pub fn train(&mut self, hooks: &BcHooks, check: Option<HeadsCheck>) -> Result<()> {
         for &head in self.strategy.stages() {
             if !self.learnt.contains(&head) {
                 self.train_stage(head, hooks)?;
             }
+        }
+        if !self.stages.iter().any(|s| s.head == PIPELINE) {
+            self.train_pipeline(hooks, check)?;
         }
         Ok(())
     }
@@ -337,7 +351,7 @@ impl BcTrainer {
             self.strategy,
             &self.learnt,
             stage,
-            self.config.explore,
+            (self.config.explore, self.composing),
             &mut self.rng,
             &mut self.data,
         );

@@ -10,10 +10,15 @@ use sim_harness::Scene;
 
 use super::RunConfig;
 use super::record::Checkpointer;
+use crate::a3c::StopRule;
 use crate::error::Result;
 use crate::evaluate::{EvalReport, Evaluation, Sequencing};
 use crate::expert::Expert;
 use crate::model::{Model, OBS_CLIP};
+use crate::stopping::{StoppingRule, Verdict};
+
+/// Episodes per chunk of a stopping rule's evaluation.
+const EVIDENCE_CHUNK: usize = 100;
 
 /// The blob metadata of a model of `kind` trained by `config`.
 pub fn meta(config: &RunConfig, kind: ModelKind) -> Meta {
@@ -53,6 +58,17 @@ impl Evaluator<'_> {
     /// # Errors
     /// An invalid blob or a simulator error.
     pub fn run(&self, blob: &[u8], sequencing: Sequencing, episodes: usize) -> Result<EvalReport> {
+        self.run_at(blob, sequencing, episodes, 0)
+    }
+
+    /// Evaluates `blob` on `episodes` evaluation seeds from the `offset`-th, timed.
+    fn run_at(
+        &self,
+        blob: &[u8],
+        sequencing: Sequencing,
+        episodes: usize,
+        offset: usize,
+    ) -> Result<EvalReport> {
         let t = Instant::now();
         let report = Evaluation {
             scene: self.scene,
@@ -60,13 +76,42 @@ impl Evaluator<'_> {
             sequencing,
             seed: self.config.seed,
             episodes,
-            offset: 0,
+            offset,
             threads: self.config.threads,
         }
         .report(blob)?;
         self.clock
             .add_eval_time(t.elapsed().as_secs_f64(), report.env_time_s);
         Ok(report)
+    }
+
+    /// A stopping rule's evidence on `blob`: up to `episodes` deterministic episodes from
+    /// evaluation episode [`RunConfig::evidence_offset`] on (independent of the final
+    /// evaluation's), run in chunks of 100 and given up once their failures show the rule
+    /// cannot stop (the verdict is then the full evaluation's, on fewer episodes).
+    ///
+    /// # Errors
+    /// As [`Evaluator::run`], or a rule whose threshold no evaluation supports.
+    pub fn evidence(
+        &self,
+        blob: &[u8],
+        sequencing: Sequencing,
+        rule: &StoppingRule,
+        episodes: usize,
+    ) -> Result<Verdict> {
+        let allowed = rule.allowed_failures(episodes)?;
+        let (mut done, mut failures) = (0, 0);
+        while done < episodes {
+            let chunk = EVIDENCE_CHUNK.min(episodes - done);
+            let offset = self.config.evidence_offset + done;
+            let report = self.run_at(blob, sequencing, chunk, offset)?;
+            failures += report.episodes - report.successes();
+            done += chunk;
+            if allowed.is_none_or(|a| failures > a) {
+                break;
+            }
+        }
+        Ok(rule.judge(done - failures, done)?)
     }
 
     /// The periodic success of `model` as a behaviour-cloning stage leaves it.
@@ -83,13 +128,23 @@ impl Evaluator<'_> {
         Ok(self.run(&blob, sequencing, episodes)?.success_rate)
     }
 
-    /// The periodic success of `model` with its arbiter deciding.
+    /// The periodic evaluation of `model` with its arbiter deciding, judged by the
+    /// choreographer's stopping rule. Under [`StopRule::LowerBound`] it may end early
+    /// ([`Evaluator::evidence`]); under [`StopRule::Consecutive`] it runs in full.
     ///
     /// # Errors
-    /// As [`Evaluator::run`].
-    pub fn deployed(&self, model: &Model) -> Result<f64> {
+    /// As [`Evaluator::evidence`].
+    pub fn deployed(&self, model: &Model) -> Result<Verdict> {
         let (_, blob) = self.blob(model, ModelKind::Deployed, Precision::F32)?;
         let episodes = self.config.periodic_eval_episodes;
-        Ok(self.run(&blob, Sequencing::Arbiter, episodes)?.success_rate)
+        let rule = self.config.a3c.stopping_rule()?;
+        match self.config.a3c.stop_rule {
+            StopRule::LowerBound => self.evidence(&blob, Sequencing::Arbiter, &rule, episodes),
+            StopRule::Consecutive => {
+                let offset = self.config.evidence_offset;
+                let report = self.run_at(&blob, Sequencing::Arbiter, episodes, offset)?;
+                Ok(rule.judge(report.successes(), report.episodes)?)
+            }
+        }
     }
 }

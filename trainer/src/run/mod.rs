@@ -19,12 +19,12 @@ use sim_harness::{Object, Scene, Task};
 pub use output::{StageEpisodes, Summary};
 
 use crate::a3c::{A3cConfig, Reward};
-use crate::bc::{BcConfig, BcSetup, Strategy};
+use crate::bc::{BcConfig, BcSetup, BcTrainer, Strategy};
 use crate::error::{Result, TrainError};
 use crate::evaluate::Sequencing;
 use crate::expert::{Expert, ExpertConfig};
 use eval::Evaluator;
-use output::{Metrics, write_json};
+use output::{Metrics, RunEvidence, write_json};
 use record::Checkpointer;
 
 /// Everything a run is configured by (written to config.json).
@@ -41,6 +41,10 @@ pub struct RunConfig {
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     pub eval_every: usize,
     pub periodic_eval_episodes: usize,
+    /// First evaluation episode of the stopping rules' evaluations (the pipeline stage's
+    /// and the choreographer's): beyond `final_eval_episodes`, the stopping evidence and
+    /// the final evaluation are independent samples, so the final evaluation can check it.
+    pub evidence_offset: usize,
     pub final_eval_episodes: usize,
     /// Train the choreographer after the behaviours (`trainer all`); without it the run
     /// stops after behaviour cloning and exports the behaviours (`trainer behaviours`).
@@ -105,22 +109,25 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
     let mut train_env_time_s = bc.env_time_s;
     let mut metrics = Metrics::default();
     metrics.behaviours(config, &bc);
-    let (kind, sequencing, behaviours_success) = if config.strategy == Strategy::EndToEnd {
-        (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd), None)
+    let mut evidence = RunEvidence {
+        heads: bc.heads_evidence,
+        ..RunEvidence::default()
+    };
+    let (kind, sequencing) = if config.strategy == Strategy::EndToEnd {
+        (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd))
     } else {
         let composed = stages::export_behaviours(&bc, &eval, out)?;
+        report_heads(config, &bc, &composed);
+        evidence.behaviours = Some(composed);
         if config.choreographer {
             let choreo = stages::choreographer(&bc, snapshot.as_ref(), &eval)?;
             episodes.choreographer = choreo.episodes;
             train_env_time_s += choreo.env_time_s;
+            evidence.choreographer = choreo.evidence;
             metrics.choreographer(&choreo);
-            (ModelKind::Deployed, Sequencing::Arbiter, Some(composed))
+            (ModelKind::Deployed, Sequencing::Arbiter)
         } else {
-            (
-                ModelKind::Behaviours,
-                Sequencing::Expert(expert),
-                Some(composed),
-            )
+            (ModelKind::Behaviours, Sequencing::Expert(expert))
         }
     };
     metrics.periodic_evaluations(&bc);
@@ -131,10 +138,41 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         config,
         episodes,
         &shipped,
-        behaviours_success,
+        &evidence,
         train_env_time_s,
         &clock,
     );
     write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)
+}
+
+/// Says on stderr when the heads passed on to the choreographer fall short: the pipeline
+/// stage spent its budget without evidence that they clear its threshold, or their
+/// expert-sequenced success on the final episodes is below it. The summary records both.
+fn report_heads(config: &RunConfig, bc: &BcTrainer, composed: &crate::evaluate::EvalReport) {
+    let threshold = config.bc.heads_threshold;
+    let proven = bc.heads_evidence.is_some_and(|v| v.stops);
+    if config.bc.pipeline_budget > 0 && !proven {
+        eprintln!(
+            "warning: the behaviour heads were not shown to reach {:.1} % sequenced by the \
+             expert within the pipeline budget ({} episodes); last evidence: {}",
+            100.0 * threshold,
+            config.bc.pipeline_budget,
+            bc.heads_evidence.map_or("none".into(), |v| format!(
+                "{}/{} (lower bound {:.2} %)",
+                v.evidence.successes,
+                v.evidence.episodes,
+                100.0 * v.evidence.lower_bound
+            )),
+        );
+    }
+    if composed.success_rate < threshold {
+        eprintln!(
+            "warning: the behaviour heads sequenced by the expert succeed {:.1} % of {} \
+             episodes, below {:.1} %: the choreographer cannot ship more",
+            100.0 * composed.success_rate,
+            composed.episodes,
+            100.0 * threshold
+        );
+    }
 }

@@ -7,7 +7,9 @@ use serde::Serialize;
 use crate::a3c::ChoreoResult;
 use crate::bc::{BcTrainer, StageResult};
 use crate::error::{Result, TrainError};
+use crate::evaluate::EvalReport;
 use crate::plot::{Series, line_plot};
+use crate::stopping::Verdict;
 
 use super::RunConfig;
 use super::record::Checkpointer;
@@ -30,8 +32,21 @@ pub struct Summary {
     pub eval_success_rate: f64,
     pub eval_ci95: [f64; 2],
     pub eval_success_rate_int8: f64,
-    /// The learnt behaviours sequenced by the expert's phase logic, before the choreographer.
+    /// The learnt behaviours sequenced by the expert's phase logic, before the choreographer,
+    /// on the final evaluation's episodes (what the choreographer can at best ship).
     pub behaviours_expert_sequenced_success: Option<f64>,
+    pub behaviours_expert_sequenced_episodes: Option<usize>,
+    pub behaviours_expert_sequenced_ci95: Option<[f64; 2]>,
+    /// What the pipeline stage stopped on (or its last refusal): a deterministic
+    /// expert-sequenced evaluation on episodes independent of the final ones.
+    pub heads_evidence: Option<Verdict>,
+    /// The expert-sequenced success above lies in the heads evidence's 95 % interval.
+    pub heads_inside_evidence: Option<bool>,
+    /// The evaluation the shipped arbiter was chosen on (its stop, or the best lower bound
+    /// when the budget ran out), on episodes independent of the final ones.
+    pub choreographer_evidence: Option<Verdict>,
+    /// The final f32 success lies in the choreographer evidence's 95 % interval.
+    pub final_inside_evidence: Option<bool>,
     pub sim_faults: usize,
     pub blob_bytes_f32: usize,
     pub blob_bytes_int8: usize,
@@ -53,11 +68,17 @@ impl Summary {
         config: &RunConfig,
         episodes: StageEpisodes,
         shipped: &Shipped,
-        behaviours_success: Option<f64>,
+        evidence: &RunEvidence,
         train_env_time_s: f64,
         clock: &Checkpointer,
     ) -> Summary {
         let eval_time = clock.eval_time();
+        let behaviours = evidence.behaviours.as_ref();
+        let inside = |verdict: Option<Verdict>, rate: Option<f64>| {
+            verdict.zip(rate).map(|(v, r)| v.evidence.admits(r))
+        };
+        let heads_rate = behaviours.map(|b| b.success_rate);
+        let final_rate = Some(shipped.f32_eval.success_rate);
         Summary {
             task: config.task.name().into(),
             object: config.object.name().into(),
@@ -71,7 +92,13 @@ impl Summary {
             eval_success_rate: shipped.f32_eval.success_rate,
             eval_ci95: shipped.f32_eval.ci95,
             eval_success_rate_int8: shipped.int8_eval.success_rate,
-            behaviours_expert_sequenced_success: behaviours_success,
+            behaviours_expert_sequenced_success: heads_rate,
+            behaviours_expert_sequenced_episodes: behaviours.map(|b| b.episodes),
+            behaviours_expert_sequenced_ci95: behaviours.map(|b| b.ci95),
+            heads_evidence: evidence.heads,
+            heads_inside_evidence: inside(evidence.heads, heads_rate),
+            choreographer_evidence: evidence.choreographer,
+            final_inside_evidence: inside(evidence.choreographer, final_rate),
             sim_faults: shipped.f32_eval.sim_faults,
             blob_bytes_f32: shipped.f32_bytes,
             blob_bytes_int8: shipped.int8_bytes,
@@ -83,12 +110,23 @@ impl Summary {
     }
 }
 
+/// The evaluations a run's stages were judged on, for the summary.
+#[derive(Clone, Debug, Default)]
+pub struct RunEvidence {
+    /// The final heads sequenced by the expert, on the final evaluation's episodes.
+    pub behaviours: Option<EvalReport>,
+    pub heads: Option<Verdict>,
+    pub choreographer: Option<Verdict>,
+}
+
 /// Training episodes by stage (summary.json).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct StageEpisodes {
     pub approach: usize,
     pub grasp: usize,
     pub retract: usize,
+    /// The pipeline stage after the heads ([`crate::bc::BcConfig::pipeline_budget`]).
+    pub pipeline: usize,
     pub end_to_end: usize,
     pub choreographer: usize,
 }
@@ -102,6 +140,7 @@ impl StageEpisodes {
                 "approach" => out.approach = s.episodes,
                 "grasp" => out.grasp = s.episodes,
                 "retract" => out.retract = s.episodes,
+                crate::bc::PIPELINE => out.pipeline = s.episodes,
                 _ => out.end_to_end = s.episodes,
             }
         }
@@ -110,7 +149,12 @@ impl StageEpisodes {
 
     /// Every stage's episodes.
     pub fn total(&self) -> usize {
-        self.approach + self.grasp + self.retract + self.end_to_end + self.choreographer
+        self.approach
+            + self.grasp
+            + self.retract
+            + self.pipeline
+            + self.end_to_end
+            + self.choreographer
     }
 }
 
@@ -158,17 +202,20 @@ impl Metrics {
             eval_success: eval_cell(&evaluations, l.episode),
             admissible_share: String::new(),
         }));
-        for &head in config.strategy.stages() {
-            let points = bc
+        let stages = config.strategy.stages().iter().map(|h| h.name());
+        for stage in stages.chain([crate::bc::PIPELINE]) {
+            let points: Vec<_> = bc
                 .log
                 .iter()
-                .filter(|l| l.stage == head.name())
+                .filter(|l| l.stage == stage)
                 .map(|l| (l.episode as f64, l.rolling_success))
                 .collect();
-            self.series.push(Series {
-                name: format!("{} (rolling)", head.name()),
-                points,
-            });
+            if !points.is_empty() {
+                self.series.push(Series {
+                    name: format!("{stage} (rolling)"),
+                    points,
+                });
+            }
         }
     }
 

@@ -10,10 +10,12 @@ use policy_core::arch::ModelKind;
 use super::eval::Evaluator;
 use super::record::{self, RunSnapshot};
 use crate::a3c::{self, A3cHooks, A3cSetup, ChoreoProgress, ChoreoResult};
-use crate::bc::{BcHooks, BcSetup, BcTrainer, StageResult};
+use crate::bc::{BcHooks, BcSetup, BcTrainer, PIPELINE, StageResult};
 use crate::error::{Result, TrainError};
 use crate::evaluate::{EvalReport, Sequencing};
+use crate::model::Model;
 use crate::resume::Tensors;
+use crate::stopping::Verdict;
 
 /// The behaviours checkpoint and per-stage episode counts of an earlier run directory.
 fn earlier_behaviours(dir: &Path) -> Result<(Checkpoint, Vec<StageResult>)> {
@@ -35,6 +37,15 @@ fn earlier_behaviours(dir: &Path) -> Result<(Checkpoint, Vec<StageResult>)> {
             })?;
         stages.push(StageResult {
             head: head.into(),
+            episodes: episodes as usize,
+            rolling_success: 0.0,
+            saturated: true,
+        });
+    }
+    // Runs from before the pipeline stage have no such entry.
+    if let Some(episodes) = summary["train_episodes_by_stage"][PIPELINE].as_u64() {
+        stages.push(StageResult {
+            head: PIPELINE.into(),
             episodes: episodes as usize,
             rolling_success: 0.0,
             saturated: true,
@@ -71,27 +82,36 @@ pub fn behaviours(
     }
     let periodic = |model: &_, head| eval.behaviours(model, head);
     let checkpoint = |progress, tensors| clock.save(progress, None, tensors);
-    bc.train(&BcHooks {
-        eval_every: config.eval_every,
-        eval: Some(&periodic),
-        checkpoint_every: config.checkpoint_every,
-        checkpoint: Some(&checkpoint),
-    })?;
+    let rule = config.bc.heads_rule()?;
+    let check = |model: &Model| -> Result<Verdict> {
+        let (_, blob) = eval.blob(model, ModelKind::Behaviours, Precision::F32)?;
+        let sequencing = Sequencing::Expert(eval.expert);
+        eval.evidence(&blob, sequencing, &rule, config.bc.heads_evidence_episodes)
+    };
+    bc.train(
+        &BcHooks {
+            eval_every: config.eval_every,
+            eval: Some(&periodic),
+            checkpoint_every: config.checkpoint_every,
+            checkpoint: Some(&checkpoint),
+        },
+        Some(&check),
+    )?;
     Ok(bc)
 }
 
 /// Saves the learnt behaviours (checkpoints/behaviours.*) and evaluates them sequenced by
-/// the expert's phase logic; returns that success rate.
+/// the expert's phase logic on the final evaluation's episodes (what the choreographer
+/// can at best ship).
 ///
 /// # Errors
 /// A tensor, export, write or evaluation error.
-pub fn export_behaviours(bc: &BcTrainer, eval: &Evaluator, out: &Path) -> Result<f64> {
+pub fn export_behaviours(bc: &BcTrainer, eval: &Evaluator, out: &Path) -> Result<EvalReport> {
     let (checkpoint, blob) = eval.blob(&bc.model, ModelKind::Behaviours, Precision::F32)?;
     let (weights, meta) = record::behaviours_files(out);
     checkpoint.save(&weights, &meta)?;
-    let episodes = eval.config.periodic_eval_episodes.max(100);
-    let composed = eval.run(&blob, Sequencing::Expert(eval.expert), episodes)?;
-    Ok(composed.success_rate)
+    let episodes = eval.config.final_eval_episodes;
+    eval.run(&blob, Sequencing::Expert(eval.expert), episodes)
 }
 
 /// The choreographer over `bc`'s behaviours (continuing `snapshot`'s, if it has one), with

@@ -139,6 +139,10 @@ pub struct RunSummary {
     pub behaviours_expert_sequenced_success: Option<f64>,
     #[serde(default)]
     pub behaviours_expert_sequenced_episodes: Option<usize>,
+    /// Whether the final evaluation lies in the choreographer's stopping evidence's
+    /// interval (runs from before the honest stopping rules have none).
+    #[serde(default)]
+    pub final_inside_evidence: Option<bool>,
 }
 
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -146,6 +150,8 @@ pub struct StageCounts {
     pub approach: usize,
     pub grasp: usize,
     pub retract: usize,
+    #[serde(default)]
+    pub pipeline: usize,
     pub end_to_end: usize,
     pub choreographer: usize,
 }

@@ -40,6 +40,7 @@ pub struct Row {
     pub episodes_approach: Option<usize>,
     pub episodes_grasp: Option<usize>,
     pub episodes_retract: Option<usize>,
+    pub episodes_pipeline: Option<usize>,
     pub episodes_end_to_end: Option<usize>,
     pub episodes_choreographer: Option<usize>,
     pub episodes_total: Option<usize>,
@@ -55,6 +56,8 @@ pub struct Row {
     pub int8_ci_high: Option<f64>,
     pub eval_episodes: Option<usize>,
     pub wall_clock_s: Option<f64>,
+    /// The final evaluation lies in the choreographer's stopping evidence's interval.
+    pub final_inside_evidence: Option<bool>,
     pub error: String,
 }
 
@@ -67,6 +70,7 @@ impl Row {
             episodes_approach: None,
             episodes_grasp: None,
             episodes_retract: None,
+            episodes_pipeline: None,
             episodes_end_to_end: None,
             episodes_choreographer: None,
             episodes_total: None,
@@ -82,6 +86,7 @@ impl Row {
             int8_ci_high: None,
             eval_episodes: None,
             wall_clock_s: None,
+            final_inside_evidence: None,
             error: String::new(),
         }
     }
@@ -98,6 +103,7 @@ impl Row {
         self.episodes_approach = Some(stages.approach);
         self.episodes_grasp = Some(stages.grasp);
         self.episodes_retract = Some(stages.retract);
+        self.episodes_pipeline = Some(stages.pipeline);
         self.episodes_end_to_end = Some(stages.end_to_end);
         self.episodes_choreographer = Some(stages.choreographer);
         self.episodes_total = Some(s.train_episodes_total);
@@ -112,6 +118,7 @@ impl Row {
         self.int8_ci_high = Some(hi);
         self.eval_episodes = Some(s.eval_episodes);
         self.wall_clock_s = Some(s.wall_clock_s);
+        self.final_inside_evidence = s.final_inside_evidence;
     }
 
     pub fn fill_heads(&mut self, h: &HeadsReport) {
@@ -178,24 +185,26 @@ const SUMMARISED: [Column; 5] = [
 /// the failed seeds' errors.
 pub fn markdown(rows: &[Row]) -> String {
     let mut md = String::from(
-        "| seed | training episodes (approach / grasp / retract / choreographer) | total \
-         | heads, expert-sequenced (95 % CI) | f32 (95 % CI) | int8 (95 % CI) | wall clock |\n\
-         |---|---|---|---|---|---|---|\n",
+        "| seed | training episodes (approach / grasp / retract / pipeline / choreographer) \
+         | total | heads, expert-sequenced (95 % CI) | f32 (95 % CI) | int8 (95 % CI) \
+         | final inside stopping evidence | wall clock |\n\
+         |---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let stages = match (r.episodes_approach, r.episodes_choreographer) {
             (Some(_), Some(_)) => format!(
-                "{} / {} / {} / {}",
+                "{} / {} / {} / {} / {}",
                 count(r.episodes_approach),
                 count(r.episodes_grasp),
                 count(r.episodes_retract),
+                count(r.episodes_pipeline),
                 count(r.episodes_choreographer)
             ),
             _ => format!("{:?}", r.status).to_lowercase(),
         };
         let _ = writeln!(
             md,
-            "| {} | {stages} | {} | {} | {} | {} | {} |",
+            "| {} | {stages} | {} | {} | {} | {} | {} | {} |",
             r.seed,
             count(r.episodes_total),
             with_ci(
@@ -205,6 +214,8 @@ pub fn markdown(rows: &[Row]) -> String {
             ),
             with_ci(r.f32_success, r.f32_ci_low, r.f32_ci_high),
             with_ci(r.int8_success, r.int8_ci_low, r.int8_ci_high),
+            r.final_inside_evidence
+                .map_or("–", |inside| if inside { "yes" } else { "no" }),
             r.wall_clock_s.map_or("–".into(), |s| format!("{s:.0} s")),
         );
     }
@@ -226,15 +237,22 @@ pub fn markdown(rows: &[Row]) -> String {
             .collect();
         let _ = writeln!(
             md,
-            "| **{name}** | | {} | {} | {} | {} | {} |",
+            "| **{name}** | | {} | {} | {} | {} | | {} |",
             cells[0], cells[1], cells[2], cells[3], cells[4]
         );
     }
+    let judged: Vec<bool> = done
+        .iter()
+        .filter_map(|r| r.final_inside_evidence)
+        .collect();
     let _ = writeln!(
         md,
-        "\n{} of {} seeds complete (min / median / max over those).",
+        "\n{} of {} seeds complete (min / median / max over those). The final evaluation \
+         lies inside the stopping evidence's 95 % interval on {} of {} judged seeds.",
         done.len(),
-        rows.len()
+        rows.len(),
+        judged.iter().filter(|inside| **inside).count(),
+        judged.len()
     );
     for r in rows.iter().filter(|r| r.status == Status::Failed) {
         let _ = writeln!(
