@@ -1,6 +1,7 @@
 //! The whole pipeline on a tiny budget: train → checkpoints → blobs → policy-core, with the
 //! run directory's files parsed back.
 
+use sim_harness::conditions::Profile;
 use policy_core::Policy;
 use policy_core::arch::ModelKind;
 use sim_harness::{Object, Task};
@@ -23,12 +24,16 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
             stage_budget: 6,
             warmup_episodes: 3,
             window: 5,
+            pipeline_budget: 4,
+            pipeline_window: 1,
+            heads_evidence_episodes: 4,
             ..BcConfig::default()
         },
         a3c: A3cConfig {
             budget: 6,
             ..A3cConfig::default()
         },
+        train_profile: Profile::ideal(),
         eval_every: 5,
         periodic_eval_episodes: 4,
         evidence_offset: 10_000,
@@ -44,7 +49,11 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
     let by_stage = &summary.train_episodes_by_stage;
     assert_eq!(
         summary.train_episodes_total,
-        by_stage.approach + by_stage.grasp + by_stage.retract + by_stage.choreographer
+        by_stage.approach
+            + by_stage.grasp
+            + by_stage.retract
+            + by_stage.pipeline
+            + by_stage.choreographer
     );
     assert_eq!(by_stage.choreographer, 6);
     assert_eq!(summary.eval_episodes, 10);
@@ -75,6 +84,17 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
         );
     }
     assert_eq!(json["eval_ci95"].as_array().map(Vec::len), Some(2));
+    // The pipeline stage ran and, its weak heads never succeeding, spent its budget
+    // without evidence (recorded as none, never as proven); the heads' expert-sequenced
+    // figure is on the final evaluation's episodes; the profile is recorded.
+    assert_eq!(json["train_episodes_by_stage"]["pipeline"], 4);
+    assert!(json["heads_evidence"].is_null(), "{json}");
+    assert_eq!(
+        json["behaviours_expert_sequenced_episodes"],
+        config.final_eval_episodes
+    );
+    assert_eq!(json["profile"]["name"], "ideal");
+    assert_eq!(json["choreographer_evidence"]["evidence"]["episodes"], 4);
 
     let checkpoint = export::Checkpoint::load(
         &dir.path().join("checkpoints/policy.safetensors"),
@@ -101,6 +121,7 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
             episodes: config.final_eval_episodes,
             offset: 0,
             threads: 1,
+            profile: Profile::ideal(),
         }
         .report(&bytes)
         .expect("evaluation");
@@ -120,4 +141,5 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
     assert!(svg.contains("<polyline"));
     let written_config = std::fs::read_to_string(dir.path().join("config.json")).expect("config");
     assert!(written_config.contains("\"separate-freeze\""));
+    assert!(written_config.contains("\"train_profile\""));
 }

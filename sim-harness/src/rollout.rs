@@ -211,6 +211,20 @@ pub trait Agent {
         &mut self,
         input: &[f32; POLICY_INPUT_LEN],
     ) -> Result<[f32; POLICY_ACTION_LEN], Self::Error>;
+    /// The policy action given what the sensors report (`input`) and the true state's
+    /// policy input (`truth`; the same under ideal conditions). Only a privileged teacher
+    /// or a training signal may look at `truth` (behaviour cloning's expert labels from
+    /// it); the default acts on `input` alone, as a deployed policy must.
+    ///
+    /// # Errors
+    /// As [`Agent::act`].
+    fn act_seeing(
+        &mut self,
+        input: &[f32; POLICY_INPUT_LEN],
+        _truth: &[f32; POLICY_INPUT_LEN],
+    ) -> Result<[f32; POLICY_ACTION_LEN], Self::Error> {
+        self.act(input)
+    }
     /// Called after every step with the input that was acted on and the step it led to
     /// (the last call is the truncating step).
     ///
@@ -272,10 +286,11 @@ pub fn drive_episode_in<A: Agent + ?Sized>(
     let mut env_time_s = timer.elapsed().as_secs_f64();
     let mut first_success_step = None;
     loop {
+        let truth = observation.policy_input();
         let input = conditions
             .sensor
             .observe(&observation.observation, &observation.desired_goal);
-        let action = agent.act(&input)?;
+        let action = agent.act_seeing(&input, &truth)?;
         let action = env.task().from_policy_action(&action.map(f64::from));
         let timer = std::time::Instant::now();
         let mut step = env.step(&action)?;

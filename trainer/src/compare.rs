@@ -14,6 +14,7 @@ use sim_harness::{Object, Scene, Task};
 use crate::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, Strategy};
 use crate::error::{Result, TrainError};
 use crate::evaluate::{Evaluation, Sequencing};
+use sim_harness::conditions::Profile;
 use crate::expert::{Expert, ExpertConfig};
 use crate::model::{Model, OBS_CLIP};
 use crate::plot::{Series, line_plot};
@@ -88,6 +89,7 @@ pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
                 episodes,
                 offset: 0,
                 threads,
+                profile: Profile::ideal(),
             };
             let hook = |model: &Model, _head: Head| -> Result<f64> {
                 Ok(evaluation(eval_episodes)
@@ -101,6 +103,7 @@ pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
                 config: bc.clone(),
                 expert,
                 seed,
+                profile: Profile::ideal(),
             })?;
             trainer.train(&BcHooks::eval(eval_every, &hook), None)?;
             let final_success = evaluation(final_episodes)

@@ -4,6 +4,7 @@
 use policy_core::Policy;
 use policy_core::arch::Head;
 use serde::Serialize;
+use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::rollout::{self, EpisodeResult, PolicyController};
 use sim_harness::{Scene, Task};
 
@@ -56,7 +57,7 @@ impl EvalReport {
 }
 
 /// One deterministic evaluation: which episodes, on how many threads, sequenced how.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 pub struct Evaluation<'a> {
     pub scene: &'a Scene,
     pub task: Task,
@@ -66,6 +67,9 @@ pub struct Evaluation<'a> {
     pub episodes: usize,
     pub offset: usize,
     pub threads: usize,
+    /// What the policy sees and how the world behaves (`Profile::ideal()`: the simulator
+    /// as it is).
+    pub profile: Profile,
 }
 
 impl Evaluation<'_> {
@@ -90,12 +94,15 @@ impl Evaluation<'_> {
             Sequencing::Head(head) => rollout::Sequencing::Head(head),
             Sequencing::Expert(_) => rollout::Sequencing::Selector(&expert_phase),
         };
-        Ok(rollout::run_episodes(
+        let conditions =
+            rollout::Conditions::new(self.profile.clone(), Perturbation::None, self.scene.object());
+        Ok(rollout::run_episodes_in(
             self.scene,
             self.task,
             &seeds,
             self.threads,
             || PolicyController::new(policy, sequencing),
+            &conditions,
         )?)
     }
 

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward, Schedule, StopRule};
+use sim_harness::conditions::Profile;
 use trainer::bc::{BcConfig, Strategy};
 use trainer::error::{Result, TrainError};
 use trainer::expert_eval::{ExpertReport, evaluate_expert};
@@ -61,6 +62,11 @@ struct Train {
     /// How the choreographer's periodic evaluations end training.
     #[arg(long, value_enum, default_value = "lower-bound")]
     stop_rule: StopRule,
+    /// The conditions of every training episode and evaluation (ideal, realistic, harsh):
+    /// the learner sees the profile's noisy, late sensor output, the expert labels from
+    /// the true state.
+    #[arg(long, default_value = "ideal", value_parser = parse_profile)]
+    train_profile: Profile,
     /// Discount of the choreographer [default: 0.5 for dense rewards, which are immediate;
     /// 0.99 for sparse ones, which must reach back across the episode].
     #[arg(long)]
@@ -159,6 +165,9 @@ enum Command {
         /// `.mp4` or new PNG directory.
         #[arg(long)]
         render: Option<PathBuf>,
+        /// The conditions of the evaluation (ideal, realistic, harsh).
+        #[arg(long, default_value = "ideal", value_parser = parse_profile)]
+        profile: Profile,
     },
     /// `trainer all` on each seed of a range (one run directory each, resumable), then
     /// sweep.csv, sweep.md and sweep.svg of what each seed shipped.
@@ -227,6 +236,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         threads,
         bc,
         a3c,
+        train_profile: train.train_profile,
         eval_every: train.eval_every,
         periodic_eval_episodes: train.periodic_eval_episodes,
         evidence_offset: train.evidence_offset,
@@ -326,9 +336,16 @@ fn eval_run(
     (blob, checkpoint): (Option<PathBuf>, Option<PathBuf>),
     episodes: usize,
     sequencing: &str,
-    render: Option<PathBuf>,
+    (render, profile): (Option<PathBuf>, Profile),
 ) -> Result<()> {
     use policy_core::arch::{Head, ModelKind};
+    if render.is_some() && !profile.is_ideal() {
+        return Err(TrainError::Usage(
+            "--render replays ideal episodes only; render a profile with `sim-harness render \
+             --profile`"
+                .into(),
+        ));
+    }
     use trainer::evaluate::Sequencing;
     let (bytes, blob) = blob_bytes(blob, checkpoint)?;
     let policy = policy_core::Policy::from_blob(&bytes).map_err(|e| TrainError::Blob {
@@ -363,6 +380,7 @@ fn eval_run(
         episodes,
         offset: 0,
         threads: threads(common.threads),
+        profile,
     }
     .results(&bytes)?;
     let report = trainer::expert_eval::report(common.task, common.object, true, &results);
@@ -496,7 +514,14 @@ fn run(cli: Cli) -> Result<()> {
             episodes,
             sequencing,
             render,
-        } => eval_run(common, (blob, checkpoint), episodes, &sequencing, render),
+            profile,
+        } => eval_run(
+            common,
+            (blob, checkpoint),
+            episodes,
+            &sequencing,
+            (render, profile),
+        ),
         Command::Sweep {
             seeds,
             jobs,
@@ -528,4 +553,9 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// A `--profile` / `--train-profile` value.
+fn parse_profile(name: &str) -> std::result::Result<Profile, String> {
+    Profile::named(name).map_err(|e| e.to_string())
 }

@@ -1,5 +1,6 @@
 //! The trainer's learning machinery on small budgets, against the real simulator.
 
+use sim_harness::conditions::Profile;
 use policy_core::Policy;
 use policy_core::arch::{Head, ModelKind, Part};
 use rand::{Rng, SeedableRng};
@@ -47,6 +48,7 @@ fn bc_trainer(
         config,
         expert,
         seed,
+        profile: Profile::ideal(),
     })
     .expect("bc")
 }
@@ -80,6 +82,7 @@ fn choreographer(
         seed,
         first_episode,
         threads: 1,
+        profile: Profile::ideal(),
     };
     a3c::train(&setup, model, &A3cHooks::none(), None).expect("a3c")
 }
@@ -265,6 +268,7 @@ fn heads_check<'a>(
             episodes,
             offset: 10_000,
             threads: 1,
+            profile: Profile::ideal(),
         }
         .report(&blob)?;
         Ok(rule.judge(report.successes(), report.episodes)?)

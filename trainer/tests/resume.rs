@@ -4,6 +4,7 @@
 
 mod common;
 
+use sim_harness::conditions::Profile;
 use common::summary_without_times;
 use std::path::Path;
 
@@ -31,12 +32,16 @@ fn config(dir: &Path) -> RunConfig {
             threshold: 1.01,
             updates_per_episode: 5,
             batch_size: 64,
+            pipeline_budget: 6,
+            pipeline_window: 2,
+            heads_evidence_episodes: 4,
             ..BcConfig::default()
         },
         a3c: A3cConfig {
             budget: 20,
             ..A3cConfig::default()
         },
+        train_profile: Profile::ideal(),
         eval_every: 10,
         periodic_eval_episodes: 4,
         evidence_offset: 10_000,

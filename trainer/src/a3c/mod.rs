@@ -23,6 +23,7 @@ use candle_nn::ParamsAdamW;
 use policy_core::arch::Part;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use sim_harness::conditions::Profile;
 use sim_harness::seeds::{Stream, episode_seed};
 use sim_harness::{Scene, Task};
 
@@ -74,6 +75,9 @@ pub struct A3cSetup<'a> {
     /// Where the choreographer's episodes start in the run's training-seed sequence.
     pub first_episode: usize,
     pub threads: usize,
+    /// The conditions training episodes run under (the arbiter and heads see the
+    /// profile's sensor output; the dense reward comes from the true state).
+    pub profile: Profile,
 }
 
 /// The generator of `worker` in a fresh run.

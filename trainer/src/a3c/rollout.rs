@@ -8,7 +8,7 @@ use rand::Rng;
 use rand::distr::Distribution;
 use rand::distr::weighted::WeightedIndex;
 use rand_chacha::ChaCha8Rng;
-use sim_harness::rollout::{Agent, drive_episode};
+use sim_harness::rollout::{Agent, Conditions, drive_episode_in};
 use sim_harness::{FetchEnv, Step};
 
 use super::config::{A3cConfig, Reward, Schedule};
@@ -40,6 +40,10 @@ struct Choreographer<'a> {
     h: Tensor,
     c: Tensor,
     active: Option<Behaviour>,
+    /// The true state's policy input of the step being acted on: the dense reward is a
+    /// training signal of the simulator, computed from the true state, while the arbiter
+    /// and heads see only what the sensors report.
+    truth: Input,
 }
 
 /// Draws a behaviour index with probabilities `probs` (the arbiter's softmax).
@@ -70,7 +74,7 @@ impl Choreographer<'_> {
         self.traj.repeats.push(previous == Some(choice));
         let behaviour =
             Behaviour::from_index(choice).ok_or(TrainError::Invariant("bad behaviour index"))?;
-        let admissible = self.expert.precondition(behaviour, input);
+        let admissible = self.expert.precondition(behaviour, &self.truth);
         let penalty = match self.config.reward {
             Reward::Dense if !admissible => -self.config.wrong_choice_penalty,
             _ => 0.0,
@@ -90,6 +94,11 @@ impl Agent for Choreographer<'_> {
     type Error = TrainError;
 
     fn act(&mut self, input: &Input) -> Result<[f32; 5]> {
+        self.act_seeing(input, input)
+    }
+
+    fn act_seeing(&mut self, input: &Input, truth: &Input) -> Result<[f32; 5]> {
+        self.truth = *truth;
         let f = self.model.features(&model::input_tensor(input)?)?;
         let decide = match (self.config.schedule, self.active) {
             (Schedule::EveryStep, _) | (_, None) => true,
@@ -109,11 +118,11 @@ impl Agent for Choreographer<'_> {
     }
 
     /// Dense condition: +1 on the decision whose behaviour completed in this step.
-    fn observe(&mut self, input: &Input, step: &Step) -> Result<()> {
+    fn observe(&mut self, _input: &Input, step: &Step) -> Result<()> {
         if let Some(behaviour) = self.active {
             let next = step.observation.policy_input();
             let completed =
-                !self.expert.done(behaviour, input) && self.expert.done(behaviour, &next);
+                !self.expert.done(behaviour, &self.truth) && self.expert.done(behaviour, &next);
             if let Some(r) = self.traj.rewards.last_mut()
                 && self.config.reward == Reward::Dense
                 && completed
@@ -125,7 +134,7 @@ impl Agent for Choreographer<'_> {
     }
 }
 
-/// Runs one episode from `seed` with the arbiter sampling behaviours (persistence
+/// Runs one episode from `seed` under `conditions` with the arbiter sampling behaviours (persistence
 /// `persistence`); returns the trajectory and the simulator seconds.
 ///
 /// # Errors
@@ -138,6 +147,7 @@ pub(super) fn rollout(
     persistence: f64,
     seed: u64,
     rng: &mut ChaCha8Rng,
+    conditions: &mut Conditions,
 ) -> Result<(Trajectory, f64)> {
     let (h, c) = Model::zero_state()?;
     let mut agent = Choreographer {
@@ -157,8 +167,9 @@ pub(super) fn rollout(
         h,
         c,
         active: None,
+        truth: [0.0; 28],
     };
-    let end = drive_episode(env, &mut agent, seed)?;
+    let end = drive_episode_in(env, &mut agent, seed, conditions)?;
     let mut traj = agent.traj;
     traj.success = end.success;
     if let Some(r) = traj.rewards.last_mut()

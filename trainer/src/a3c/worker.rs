@@ -9,6 +9,8 @@ use candle_core::backprop::GradStore;
 use policy_core::arch::Part;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use sim_harness::conditions::Perturbation;
+use sim_harness::rollout::Conditions;
 use sim_harness::seeds::train_episode_seed;
 use sim_harness::{FetchEnv, RewardKind};
 
@@ -45,6 +47,8 @@ pub(super) fn worker_loop(
 ) -> Result<()> {
     let config = setup.config;
     let mut env = FetchEnv::new(setup.scene, setup.task, RewardKind::Sparse)?;
+    let mut conditions =
+        Conditions::new(setup.profile.clone(), Perturbation::None, setup.scene.object());
     while !shared.stop.load(Ordering::SeqCst) {
         let index = shared.next_episode.fetch_add(1, Ordering::SeqCst);
         if index >= config.budget {
@@ -60,6 +64,7 @@ pub(super) fn worker_loop(
             persistence,
             seed,
             &mut rng,
+            &mut conditions,
         )?;
         shared.progress.lock()?.record.env_time_s += t_env;
         let loss = update(shared, config, &traj)?;

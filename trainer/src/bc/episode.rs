@@ -6,7 +6,7 @@ use policy_core::arch::{Behaviour, Head};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use sim_harness::rollout::{Agent, drive_episode};
+use sim_harness::rollout::{Agent, Conditions, drive_episode_in};
 use sim_harness::{FetchEnv, Step};
 
 use super::config::Strategy;
@@ -79,7 +79,15 @@ impl Agent for Dagger<'_> {
     type Error = TrainError;
 
     fn act(&mut self, input: &Input) -> Result<Action> {
-        let (label_head, phase, label) = label(self.expert, self.stage, input);
+        self.act_seeing(input, input)
+    }
+
+    /// The privileged teacher: the expert sequences the episode and labels the state from
+    /// the true state (`truth`), while the learner acts on, and its dataset pairs the
+    /// label with, what the sensors report (`input`). Under ideal conditions they are the
+    /// same.
+    fn act_seeing(&mut self, input: &Input, truth: &Input) -> Result<Action> {
+        let (label_head, phase, label) = label(self.expert, self.stage, truth);
         self.phase = phase;
         self.data.per_head[label_head.index()].push((*input, label));
         let learner =
@@ -111,14 +119,19 @@ impl Agent for Dagger<'_> {
 }
 
 impl<'a> Dagger<'a> {
-    /// Runs the episode from `seed`. Returns whether the stage's behaviour succeeded
+    /// Runs the episode from `seed` under `conditions`. Returns whether the stage's behaviour succeeded
     /// (approach and grasp: completed; otherwise the episode's final success) and the
     /// simulator seconds.
     ///
     /// # Errors
     /// A tensor or simulator error.
-    pub fn run(mut self, env: &mut FetchEnv, seed: u64) -> Result<(bool, f64)> {
-        let end = drive_episode(env, &mut self, seed)?;
+    pub fn run(
+        mut self,
+        env: &mut FetchEnv,
+        seed: u64,
+        conditions: &mut Conditions,
+    ) -> Result<(bool, f64)> {
+        let end = drive_episode_in(env, &mut self, seed, conditions)?;
         let success = match self.stage {
             Some(Head::Approach) | Some(Head::Grasp) => self.completed,
             _ => end.success,
@@ -151,5 +164,58 @@ impl<'a> Dagger<'a> {
             phase: Behaviour::Approach,
             completed: false,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use sim_harness::layout::{OBJECT_POS, OBJECT_REL_POS};
+    use sim_harness::{Object, RewardKind, Scene, Task};
+
+    use crate::expert::ExpertConfig;
+
+    #[test]
+    fn the_teacher_labels_from_the_true_state_while_the_learner_sees_the_sensor() {
+        let scene = Scene::load(Object::Cube).expect("provisioned scene");
+        let expert = Expert::new(
+            Object::Cube,
+            scene.initial().height_offset,
+            ExpertConfig::default(),
+        );
+        let mut env = FetchEnv::new(&scene, Task::Rotated, RewardKind::Sparse).expect("env");
+        let truth = env.reset_seeded(4).policy_input();
+        // What a miscalibrated camera reports: the block 4 cm off in x.
+        let mut seen = truth;
+        seen[OBJECT_POS.start] += 0.04;
+        seen[OBJECT_REL_POS.start] += 0.04;
+        let model = Model::new(&mut ChaCha8Rng::seed_from_u64(1), &[0.0; 28], &[1.0; 28])
+            .expect("model");
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut data = Datasets::default();
+        let learnt = [Head::Approach, Head::Grasp, Head::Retract];
+        let mut agent = Dagger::new(
+            &model,
+            &expert,
+            Strategy::SeparateFreeze,
+            &learnt,
+            Some(Head::Approach),
+            (false, false),
+            &mut rng,
+            &mut data,
+        );
+        let acted = agent.act_seeing(&seen, &truth).expect("act");
+        let (head, _, from_truth) = label(&expert, Some(Head::Approach), &truth);
+        let (_, _, from_seen) = label(&expert, Some(Head::Approach), &seen);
+        assert_ne!(from_truth, from_seen, "the offset must change the expert's action");
+        let stored = &data.per_head[head.index()];
+        assert_eq!(stored.len(), 1);
+        assert_eq!(stored[0].0, seen, "the learner's input is the sensor's");
+        assert_eq!(stored[0].1, from_truth, "the label is the true state's");
+        // The learner acted on what it saw.
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let own = learner_action(&model, &mut rng, Head::Approach, &seen, false).expect("act");
+        assert_eq!(acted, own);
     }
 }

@@ -23,6 +23,8 @@ use policy_core::arch::{Head, OBS_DIM, Part};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use sim_harness::conditions::{Perturbation, Profile};
+use sim_harness::rollout::Conditions;
 use sim_harness::seeds::train_episode_seed;
 use sim_harness::{FetchEnv, Scene, Task};
 
@@ -79,6 +81,9 @@ pub struct BcSetup<'a> {
     pub config: BcConfig,
     pub expert: Expert,
     pub seed: u64,
+    /// The conditions training episodes run under (the learner sees the profile's sensor
+    /// output; the expert labels from the true state).
+    pub profile: Profile,
 }
 
 /// Behaviour cloning state for one run.
@@ -89,6 +94,7 @@ pub struct BcTrainer {
     pub expert: Expert,
     pub model: Model,
     env: FetchEnv,
+    conditions: Conditions,
     rng: ChaCha8Rng,
     seed: u64,
     data: Datasets,
@@ -131,7 +137,9 @@ impl BcTrainer {
             config,
             expert,
             seed,
+            profile,
         } = setup;
+        let conditions = Conditions::new(profile, Perturbation::None, scene.object());
         let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)?;
         Ok(BcTrainer {
             task,
@@ -140,6 +148,7 @@ impl BcTrainer {
             expert,
             model,
             env,
+            conditions,
             rng,
             seed,
             data: Datasets::default(),
@@ -355,7 +364,7 @@ impl BcTrainer {
             &mut self.rng,
             &mut self.data,
         );
-        let (success, env_time_s) = agent.run(&mut self.env, seed)?;
+        let (success, env_time_s) = agent.run(&mut self.env, seed, &mut self.conditions)?;
         self.env_time_s += env_time_s;
         Ok(success)
     }

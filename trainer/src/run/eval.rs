@@ -78,6 +78,7 @@ impl Evaluator<'_> {
             episodes,
             offset,
             threads: self.config.threads,
+            profile: self.config.train_profile.clone(),
         }
         .report(blob)?;
         self.clock

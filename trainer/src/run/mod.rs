@@ -14,6 +14,7 @@ use std::path::PathBuf;
 
 use policy_core::arch::{Head, ModelKind};
 use serde::Serialize;
+use sim_harness::conditions::Profile;
 use sim_harness::{Object, Scene, Task};
 
 pub use output::{StageEpisodes, Summary};
@@ -38,6 +39,9 @@ pub struct RunConfig {
     pub threads: usize,
     pub bc: BcConfig,
     pub a3c: A3cConfig,
+    /// The conditions every training episode and every evaluation of the run runs under
+    /// (`--train-profile`; `ideal` is the simulator as it is).
+    pub train_profile: Profile,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     pub eval_every: usize,
     pub periodic_eval_episodes: usize,
@@ -102,6 +106,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         config: config.bc.clone(),
         expert,
         seed: config.seed,
+        profile: config.train_profile.clone(),
     };
 
     let bc = stages::behaviours(setup, snapshot.as_ref(), &eval)?;

@@ -24,6 +24,8 @@ pub struct Summary {
     pub reward: String,
     pub seed: u64,
     pub threads: usize,
+    /// The conditions the run trained and was evaluated under (its `train_profile`).
+    pub profile: sim_harness::conditions::Profile,
     /// Every training episode, warm-up included (the sum of `train_episodes_by_stage`).
     pub train_episodes_total: usize,
     pub train_episodes_by_stage: StageEpisodes,
@@ -86,6 +88,7 @@ impl Summary {
             reward: format!("{:?}", config.reward).to_lowercase(),
             seed: config.seed,
             threads: config.threads,
+            profile: config.train_profile.clone(),
             train_episodes_total: episodes.total(),
             train_episodes_by_stage: episodes,
             eval_episodes: shipped.f32_eval.episodes,

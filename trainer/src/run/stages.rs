@@ -144,6 +144,7 @@ pub fn choreographer(
         seed: config.seed,
         first_episode: bc.episodes_used,
         threads: config.threads,
+        profile: config.train_profile.clone(),
     };
     let resume = snapshot.and_then(|s| s.progress.choreo.as_ref().map(|c| (c, &s.tensors)));
     a3c::train(
