@@ -1,9 +1,9 @@
 //! The whole pipeline on a tiny budget: train → checkpoints → blobs → policy-core, with the
 //! run directory's files parsed back.
 
-use sim_harness::conditions::Profile;
 use policy_core::Policy;
 use policy_core::arch::ModelKind;
+use sim_harness::conditions::Profile;
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward};
 use trainer::bc::{BcConfig, Strategy};

@@ -14,10 +14,10 @@ use sim_harness::{Object, Scene, Task};
 use crate::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, Strategy};
 use crate::error::{Result, TrainError};
 use crate::evaluate::{Evaluation, Sequencing};
-use sim_harness::conditions::Profile;
 use crate::expert::{Expert, ExpertConfig};
 use crate::model::{Model, OBS_CLIP};
 use crate::plot::{Series, line_plot};
+use sim_harness::conditions::Profile;
 
 /// One strategy × seed outcome.
 #[derive(Clone, Debug, Serialize)]

@@ -94,8 +94,11 @@ impl Evaluation<'_> {
             Sequencing::Head(head) => rollout::Sequencing::Head(head),
             Sequencing::Expert(_) => rollout::Sequencing::Selector(&expert_phase),
         };
-        let conditions =
-            rollout::Conditions::new(self.profile.clone(), Perturbation::None, self.scene.object());
+        let conditions = rollout::Conditions::new(
+            self.profile.clone(),
+            Perturbation::None,
+            self.scene.object(),
+        );
         Ok(rollout::run_episodes_in(
             self.scene,
             self.task,

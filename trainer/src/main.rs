@@ -4,9 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
+use sim_harness::conditions::Profile;
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward, Schedule, StopRule};
-use sim_harness::conditions::Profile;
 use trainer::bc::{BcConfig, Strategy};
 use trainer::error::{Result, TrainError};
 use trainer::expert_eval::{ExpertReport, evaluate_expert};

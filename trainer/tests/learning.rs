@@ -1,10 +1,10 @@
 //! The trainer's learning machinery on small budgets, against the real simulator.
 
-use sim_harness::conditions::Profile;
 use policy_core::Policy;
 use policy_core::arch::{Head, ModelKind, Part};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use sim_harness::conditions::Profile;
 use sim_harness::{Object, Scene, Task};
 use trainer::a3c::{self, A3cConfig, A3cHooks, A3cSetup};
 use trainer::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, PIPELINE, Strategy};

@@ -4,8 +4,8 @@
 
 mod common;
 
-use sim_harness::conditions::Profile;
 use common::summary_without_times;
+use sim_harness::conditions::Profile;
 use std::path::Path;
 
 use sim_harness::{Object, Task};

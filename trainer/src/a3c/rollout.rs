@@ -141,13 +141,12 @@ impl Agent for Choreographer<'_> {
 /// A tensor or simulator error.
 pub(super) fn rollout(
     model: &Model,
-    env: &mut FetchEnv,
+    (env, conditions): (&mut FetchEnv, &mut Conditions),
     expert: &Expert,
     config: &A3cConfig,
     persistence: f64,
     seed: u64,
     rng: &mut ChaCha8Rng,
-    conditions: &mut Conditions,
 ) -> Result<(Trajectory, f64)> {
     let (h, c) = Model::zero_state()?;
     let mut agent = Choreographer {

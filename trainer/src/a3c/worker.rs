@@ -47,8 +47,11 @@ pub(super) fn worker_loop(
 ) -> Result<()> {
     let config = setup.config;
     let mut env = FetchEnv::new(setup.scene, setup.task, RewardKind::Sparse)?;
-    let mut conditions =
-        Conditions::new(setup.profile.clone(), Perturbation::None, setup.scene.object());
+    let mut conditions = Conditions::new(
+        setup.profile.clone(),
+        Perturbation::None,
+        setup.scene.object(),
+    );
     while !shared.stop.load(Ordering::SeqCst) {
         let index = shared.next_episode.fetch_add(1, Ordering::SeqCst);
         if index >= config.budget {
@@ -58,13 +61,12 @@ pub(super) fn worker_loop(
         let persistence = config.persistence_at(index);
         let (traj, t_env) = rollout(
             shared.model,
-            &mut env,
+            (&mut env, &mut conditions),
             setup.expert,
             config,
             persistence,
             seed,
             &mut rng,
-            &mut conditions,
         )?;
         shared.progress.lock()?.record.env_time_s += t_env;
         let loss = update(shared, config, &traj)?;

@@ -190,8 +190,8 @@ mod tests {
         let mut seen = truth;
         seen[OBJECT_POS.start] += 0.04;
         seen[OBJECT_REL_POS.start] += 0.04;
-        let model = Model::new(&mut ChaCha8Rng::seed_from_u64(1), &[0.0; 28], &[1.0; 28])
-            .expect("model");
+        let model =
+            Model::new(&mut ChaCha8Rng::seed_from_u64(1), &[0.0; 28], &[1.0; 28]).expect("model");
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let mut data = Datasets::default();
         let learnt = [Head::Approach, Head::Grasp, Head::Retract];
@@ -208,7 +208,10 @@ mod tests {
         let acted = agent.act_seeing(&seen, &truth).expect("act");
         let (head, _, from_truth) = label(&expert, Some(Head::Approach), &truth);
         let (_, _, from_seen) = label(&expert, Some(Head::Approach), &seen);
-        assert_ne!(from_truth, from_seen, "the offset must change the expert's action");
+        assert_ne!(
+            from_truth, from_seen,
+            "the offset must change the expert's action"
+        );
         let stored = &data.per_head[head.index()];
         assert_eq!(stored.len(), 1);
         assert_eq!(stored[0].0, seen, "the learner's input is the sensor's");
