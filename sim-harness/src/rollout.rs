@@ -19,6 +19,15 @@ pub trait Controller {
     fn reset(&mut self) {}
     /// The action for this policy input.
     fn act(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN];
+    /// The action given what the sensors report and the true state's policy input (see
+    /// [`Agent::act_seeing`]); a deployable controller acts on `input` alone (the default).
+    fn act_seeing(
+        &mut self,
+        input: &[f32; POLICY_INPUT_LEN],
+        _truth: &[f32; POLICY_INPUT_LEN],
+    ) -> [f32; POLICY_ACTION_LEN] {
+        self.act(input)
+    }
 }
 
 impl<F: FnMut(&[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN]> Controller for F {
@@ -34,8 +43,10 @@ pub enum Sequencing<'a> {
     Arbiter,
     /// One head for the whole episode (end-to-end models).
     Head(Head),
-    /// An outside rule picks the head from the policy input (for example the expert's
-    /// phase logic, to judge behaviours before a choreographer exists).
+    /// An outside rule picks the head from the true state's policy input (the expert's
+    /// phase logic, to judge behaviours before a choreographer exists: an oracle of the
+    /// simulation, so under a noisy profile it judges the heads, not its own sequencing).
+    /// The heads still act on what the sensors report.
     Selector(&'a (dyn Fn(&[f32; POLICY_INPUT_LEN]) -> Head + Sync)),
 }
 
@@ -85,6 +96,16 @@ impl<'a> PolicyController<'a> {
 
     /// One control step, with the behaviour the arbiter chose.
     pub fn step(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> PolicyStep {
+        self.step_seeing(input, input)
+    }
+
+    /// [`PolicyController::step`] with the true state's input for a
+    /// [`Sequencing::Selector`] (the policy itself sees only `input`).
+    pub fn step_seeing(
+        &mut self,
+        input: &[f32; POLICY_INPUT_LEN],
+        truth: &[f32; POLICY_INPUT_LEN],
+    ) -> PolicyStep {
         let out = match self.sequencing {
             Sequencing::Arbiter => self.policy.step(&mut self.state, input).map(|o| {
                 let chosen = o.behaviour.map(|b| o.probabilities[b.index()]);
@@ -96,7 +117,7 @@ impl<'a> PolicyController<'a> {
                 .map(|o| (o.action, None, None)),
             Sequencing::Selector(select) => self
                 .policy
-                .head_action(select(input), input, None)
+                .head_action(select(truth), input, None)
                 .map(|o| (o.action, None, None)),
         };
         match out {
@@ -126,6 +147,14 @@ impl Controller for PolicyController<'_> {
 
     fn act(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN] {
         self.step(input).action
+    }
+
+    fn act_seeing(
+        &mut self,
+        input: &[f32; POLICY_INPUT_LEN],
+        truth: &[f32; POLICY_INPUT_LEN],
+    ) -> [f32; POLICY_ACTION_LEN] {
+        self.step_seeing(input, truth).action
     }
 }
 
@@ -249,6 +278,14 @@ impl Agent for ControllerAgent<'_> {
         input: &[f32; POLICY_INPUT_LEN],
     ) -> Result<[f32; POLICY_ACTION_LEN], SimError> {
         Ok(self.0.act(input))
+    }
+
+    fn act_seeing(
+        &mut self,
+        input: &[f32; POLICY_INPUT_LEN],
+        truth: &[f32; POLICY_INPUT_LEN],
+    ) -> Result<[f32; POLICY_ACTION_LEN], SimError> {
+        Ok(self.0.act_seeing(input, truth))
     }
 }
 
