@@ -214,8 +214,11 @@ impl Evidence {
     /// Wilson interval: the test that a fresh evaluation agrees with what a stage stopped
     /// on.
     pub fn admits(&self, rate: f64) -> bool {
+        // The interval's ends are rounded (an all-success evaluation's upper end can come
+        // out a hair under 1): compare with a tolerance far below any rate's resolution.
+        const ROUNDING: f64 = 1e-9;
         let [lo, hi] = crate::stats::wilson95(self.successes, self.episodes);
-        (lo..=hi).contains(&rate)
+        (lo - ROUNDING..=hi + ROUNDING).contains(&rate)
     }
 }
 

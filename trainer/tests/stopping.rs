@@ -184,5 +184,9 @@ fn a_verdict_keeps_its_evidence_whether_or_not_it_stops() {
     // The final evaluation agrees with 300/300 (Wilson 95 %: 98.7–100 %) at 99.5 %, not
     // at 98 %.
     assert!(pass.evidence.admits(0.995));
+    assert!(
+        pass.evidence.admits(1.0),
+        "an all-success evaluation admits 100 %"
+    );
     assert!(!pass.evidence.admits(0.98));
 }

@@ -139,10 +139,10 @@ pub struct RunSummary {
     pub behaviours_expert_sequenced_success: Option<f64>,
     #[serde(default)]
     pub behaviours_expert_sequenced_episodes: Option<usize>,
-    /// Whether the final evaluation lies in the choreographer's stopping evidence's
-    /// interval (runs from before the honest stopping rules have none).
+    /// What the shipped arbiter was chosen on (runs from before the honest stopping rules
+    /// have none); the sweep checks the final evaluation against it.
     #[serde(default)]
-    pub final_inside_evidence: Option<bool>,
+    pub choreographer_evidence: Option<crate::stopping::Verdict>,
 }
 
 #[derive(Clone, Debug, Default, Deserialize)]

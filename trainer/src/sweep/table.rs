@@ -118,7 +118,9 @@ impl Row {
         self.int8_ci_high = Some(hi);
         self.eval_episodes = Some(s.eval_episodes);
         self.wall_clock_s = Some(s.wall_clock_s);
-        self.final_inside_evidence = s.final_inside_evidence;
+        self.final_inside_evidence = s
+            .choreographer_evidence
+            .map(|v| v.evidence.admits(s.eval_success_rate));
     }
 
     pub fn fill_heads(&mut self, h: &HeadsReport) {
