@@ -12,6 +12,9 @@ pub type Le32 = [u8; 4];
 
 const LANES: usize = 16;
 
+#[cfg(all(target_arch = "arm", target_feature = "dsp"))]
+mod dsp;
+
 /// Scale of the i16 activation grid: `x ≈ q · max|x| / ACT_Q_MAX`.
 pub const ACT_Q_MAX: f32 = 32767.0;
 
@@ -155,7 +158,10 @@ pub fn matvec_f32<const C: usize, const ADD: bool>(
 /// `y = W x + b` (or `y += …` when `ADD`) with int8 weights and one f32 scale per row.
 ///
 /// The integer dot product is exact; the scales of the row and of `x` are applied once per
-/// row, so the only rounding is the int8 weight grid and the i16 activation grid.
+/// row, so the only rounding is the int8 weight grid and the i16 activation grid. On Arm
+/// cores with the DSP extension (Cortex-M4, M7) the dot products use the dual
+/// multiply-accumulate kernel (`dsp`); everywhere else [`matvec_i8_generic`]. Both give
+/// the same bits.
 ///
 /// Kept out of line: inlined next to the quantiser, LLVM forwards the activations as i32
 /// and loses the i16×i16→i32 multiply-add pattern (`pmaddwd`), costing 4× the instructions.
@@ -167,13 +173,35 @@ pub fn matvec_i8<const C: usize, const ADD: bool>(
     x: &QuantAct<C>,
     y: &mut [f32],
 ) {
+    #[cfg(all(target_arch = "arm", target_feature = "dsp"))]
+    dsp::matvec_i8::<C, ADD>(w, scale, b, x, y);
+    #[cfg(not(all(target_arch = "arm", target_feature = "dsp")))]
+    matvec_i8_generic::<C, ADD>(w, scale, b, x, y);
+}
+
+/// [`matvec_i8`] in portable Rust (16 lane accumulators, vectorised by LLVM): the host's
+/// kernel, and the reference the DSP kernel is checked against on the target.
+#[inline(always)]
+pub fn matvec_i8_generic<const C: usize, const ADD: bool>(
+    w: &[u8],
+    scale: &[Le32],
+    b: &[Le32],
+    x: &QuantAct<C>,
+    y: &mut [f32],
+) {
     const { assert!(C >= LANES) };
     let last = last_window(&x.q);
     for (((yr, row), sr), br) in y.iter_mut().zip(w.chunks_exact(C)).zip(scale).zip(b) {
-        let acc = dot_i8(row, &x.q, &last);
-        let v = le(br) + (le(sr) * x.scale) * acc as f32;
-        *yr = if ADD { *yr + v } else { v };
+        finish_row::<ADD>(dot_i8(row, &x.q, &last), sr, br, x.scale, yr);
     }
+}
+
+/// One output of an int8 layer from its exact integer dot product: the row's bias plus
+/// row scale × activation scale × `acc`. Every int8 kernel ends here, so they round alike.
+#[inline(always)]
+fn finish_row<const ADD: bool>(acc: i32, sr: &Le32, br: &Le32, x_scale: f32, yr: &mut f32) {
+    let v = le(br) + (le(sr) * x_scale) * acc as f32;
+    *yr = if ADD { *yr + v } else { v };
 }
 
 /// ELU with α = 1 (PyTorch's default), via `expm1` for accuracy near zero.

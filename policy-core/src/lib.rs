@@ -32,7 +32,11 @@
 //!   -p policy-core --release --example no_panic --features check-no-panic`), and
 //!   `examples/firmware --features panic-never` does the same for a whole image,
 //!   `from_blob` included.
-//! - **No unsafe.** `#![forbid(unsafe_code)]`.
+//! - **No unsafe, but for one instruction module.** `#![deny(unsafe_code)]`; the only
+//!   `#[allow(unsafe_code)]` is the Cortex-M4/M7 int8 kernel (`kernels/dsp.rs`, built only
+//!   for Arm targets with the DSP extension), whose `asm!` blocks are each one
+//!   register-only instruction (`SXTB16`, `SMLAD`) that stable Rust has no intrinsic for.
+//!   `tests/source_rules.rs` holds every other file to no `unsafe` at all.
 //! - **f32 only.** No `f64` appears in the source (`tests/source_rules.rs` checks), so
 //!   single-precision FPUs never fall back to soft-float doubles.
 //! - **Bad input is refused, not propagated.** Non-finite observations (or a non-finite
@@ -44,7 +48,7 @@
 //! 264 bytes and an int8 `step` uses 1.8 KiB of stack, state included; the deployed int8
 //! blob is 49 KiB of flash. Details and the firmware example are in `README.md`.
 #![no_std]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod arch;

@@ -67,8 +67,9 @@ fn board(name: &str) -> Result<&'static Board, String> {
         .ok_or_else(|| format!("unknown board `{name}`"))
 }
 
-/// `cargo xtask test`'s part: builds the M4 and M7 link images (panic-never) and runs the
-/// QEMU tests (handshake on both, closed-loop parity and bit-exactness on the M4). Skipped
+/// `cargo xtask test`'s part: builds the M4 and M7 link images (panic-never), checks their
+/// int8 kernel against the portable one on the target, and runs the QEMU tests (handshake
+/// on both, closed-loop parity and bit-exactness on the M4). Skipped
 /// with a warning where the toolchain is missing and cannot be installed (not root).
 ///
 /// # Errors
@@ -84,7 +85,9 @@ pub fn test(root: &Path) -> Result<(), String> {
     setup(root)?;
     let blob = Path::new("policy-core/tests/data/deployed-int8.blob");
     for name in ["mps2-an386", "mps2-an500"] {
-        build(root, board(name)?, blob, "")?;
+        let board = board(name)?;
+        build(root, board, blob, "")?;
+        check_kernel(board, &image(root, name, "", true))?;
     }
     crate::cargo(
         root,
@@ -98,6 +101,30 @@ pub fn test(root: &Path) -> Result<(), String> {
             "--ignored",
         ],
     )
+}
+
+/// Runs the measurement image and requires its int8 kernel (the dual-MAC DSP kernel on
+/// the M4 and M7) to match the portable kernel bit for bit (`src/kernel.rs` of the board
+/// crate).
+fn check_kernel(board: &Board, bench: &Path) -> Result<(), String> {
+    let m = measure(board, bench)?;
+    match m.get("kernel_mismatches") {
+        Some(0) => {
+            println!(
+                "xtask: [{}] int8 kernel bit-identical to the portable kernel",
+                board.name
+            );
+            Ok(())
+        }
+        Some(n) => Err(format!(
+            "{}: {n} int8 kernel outputs differ from the portable kernel",
+            board.name
+        )),
+        None => Err(format!(
+            "{}: the measurement image reported no kernel check",
+            board.name
+        )),
+    }
 }
 
 /// The M4 link image with the demo's freshly trained `blob` in flash, at

@@ -86,6 +86,22 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
             fmt(f32s.map(|v| v / MACS_PER_STEP), 2)
         ),
         format!(
+            "| | instructions per MAC, int8 kernel alone (128×128 layer) | {} |",
+            fmt(
+                int8.get("kernel_macs").and_then(|&n| instructions(
+                    &int8,
+                    "kernel_ticks",
+                    n as f64
+                )),
+                2
+            )
+        ),
+        format!(
+            "| | int8 kernel vs the portable kernel: outputs that differ | {} |",
+            int8.get("kernel_mismatches")
+                .map_or("?".into(), |n| n.to_string())
+        ),
+        format!(
             "| | instructions per frame handled (int8 step + decode/encode) | {} |",
             fmt(frame, 0)
         ),

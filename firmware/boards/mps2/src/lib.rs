@@ -1,6 +1,6 @@
 //! Board support shared by the images of this crate: the policy blob in flash, the CMSDK
 //! UART, Arm semihosting (exit codes and measurement output under QEMU), SysTick, stack
-//! painting, and the panic and fault handlers.
+//! painting, the int8 kernel check, and the panic and fault handlers.
 //!
 //! One source for every board: MPS2 AN385 (Cortex-M3), AN386 (M4F), AN500 (M7) and, for
 //! the measurement image only, the micro:bit (M0). What differs is the target triple,
@@ -8,6 +8,7 @@
 #![no_std]
 #![warn(missing_docs)]
 
+pub mod kernel;
 pub mod semihosting;
 pub mod stack;
 pub mod systick;

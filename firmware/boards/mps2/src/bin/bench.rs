@@ -10,10 +10,12 @@ use firmware::Firmware;
 use firmware::frame::{self, MAX_FRAME, Payload};
 use policy_core::{OBS_DIM, Policy, PolicyState};
 use subsume_board::semihosting::{Line, exit};
-use subsume_board::{BLOB, Fatal, stack, systick};
+use subsume_board::{BLOB, Fatal, kernel, stack, systick};
 
 /// Steps timed together (the SysTick resolution is divided by this).
 const STEPS: u32 = 50;
+/// Runs of the timed 128×128 int8 layer.
+const KERNEL_RUNS: u32 = 20;
 /// Calibration loop length, iterations of two instructions.
 const CALIBRATION: u32 = 1_000_000;
 
@@ -35,6 +37,29 @@ fn from_blob() -> Result<Policy<'static>, policy_core::BlobError> {
 
 fn report(key: &str, value: u64) {
     Line::new().str(key).str(" ").num(value).emit();
+}
+
+/// The int8 kernel alone: bit-exactness against the portable kernel, then one 128×128
+/// layer (weights: the first 16 KiB of the blob in flash) timed `KERNEL_RUNS` times. Out of
+/// line so its buffers are not part of `main`'s frame (the stack figures' caller share).
+#[inline(never)]
+fn kernel_figures() {
+    report("kernel_mismatches", u64::from(kernel::mismatches()));
+    let w = BLOB
+        .get(..kernel::TIMED_ROWS * kernel::TIMED_COLS)
+        .unwrap_or(&[]);
+    let x = kernel::timed_input();
+    let mut y = [0.0f32; kernel::TIMED_ROWS];
+    let t0 = systick::now();
+    for _ in 0..KERNEL_RUNS {
+        kernel::timed_layer(w, &x, &mut y);
+    }
+    report("kernel_ticks", u64::from(systick::since(t0, systick::now())));
+    report(
+        "kernel_macs",
+        u64::from(KERNEL_RUNS) * (kernel::TIMED_ROWS * kernel::TIMED_COLS) as u64,
+    );
+
 }
 
 #[entry]
@@ -77,6 +102,8 @@ fn main() -> ! {
     }
     report("observations_ticks", u64::from(systick::since(t0, systick::now())));
     report("checksum_finite", u64::from(checksum.is_finite()));
+
+    kernel_figures();
 
     let mut fw = Firmware::new(policy);
     let mut buf = [0u8; MAX_FRAME];

@@ -1,0 +1,151 @@
+//! The int8 matrix-vector product for Arm cores with the DSP extension (Cortex-M4, M7):
+//! two multiply-accumulates per instruction (`SMLAD`), bit-identical to the generic kernel.
+//!
+//! A word of four int8 weights `w0 w1 w2 w3` is split into two words of 16-bit lanes by
+//! `SXTB16` (`w0, w2`) and `SXTB16 … ROR #8` (`w1, w3`); each is multiplied lane by lane
+//! with a word of two i16 activations and both products are added to the accumulator by
+//! one `SMLAD`. The activations are packed to match once per call (`x0, x2` and `x1, x3`
+//! per group of four, [`pack`]), and four rows share each packed activation load.
+//! Per four columns and four rows: 4 weight loads, 1 activation load pair, 8 `SXTB16`,
+//! 8 `SMLAD`.
+//!
+//! Why `asm!`, and so why this one module allows `unsafe`: stable Rust has no `SXTB16` or
+//! `SMLAD` intrinsic (`core::arch::arm`'s DSP intrinsics are unstable and lack `SXTB16`),
+//! and LLVM's parallel-DSP pass only forms `SMLAD` from pairs of sign-extended 16-bit
+//! loads, never from int8 weights. The one `asm!` ([`mac4`]) is four register-to-register
+//! instructions: no memory access, no stack, no control flow; loads and the loop stay in
+//! Rust, where the compiler checks them.
+//!
+//! Exactness: every product is an int8 weight (|w| ≤ 128) times an i16 activation
+//! (|x| ≤ 32767, `QuantAct`), so |w·x| ≤ 4,194,176 < 2²²; a row has at most
+//! [`MAX_COLS`] = 128 columns (`arch`: the widest input is `FEATURE_DIM`), so every
+//! partial sum, and the sum, stays below 128 · 2²² = 2²⁹ < 2³¹. `SMLAD` therefore never
+//! wraps (nor sets the Q flag), the generic kernel's wrapping sums never wrap either, and
+//! both compute the same exact integer; the f32 epilogue is the same function
+//! ([`super::finish_row`]), so the outputs are bit-identical.
+#![allow(unsafe_code)]
+
+use core::arch::asm;
+
+use super::{Le32, QuantAct, finish_row};
+
+/// Widest input the packed scratch holds (`arch::FEATURE_DIM`).
+pub const MAX_COLS: usize = 128;
+const MAX_GROUPS: usize = MAX_COLS / 4;
+/// Rows computed together, sharing each activation load.
+const ROWS: usize = 4;
+/// Groups of four columns per loop iteration.
+const UNROLL: usize = 2;
+
+/// Four multiply-accumulates: `acc + w0·x0 + w1·x1 + w2·x2 + w3·x3` for the int8 weights
+/// `w0..w3` of `w` (little-endian) and the activations packed by [`pack`] (`even` holds
+/// `x0, x2`, `odd` holds `x1, x3`, as 16-bit lanes).
+///
+/// `SXTB16 t, w` sign-extends bytes 0 and 2 of `w` to the 16-bit lanes of `t`, `SXTB16
+/// w, w, ROR #8` bytes 1 and 3; `SMLAD acc, t, even, acc` adds both lane products.
+#[inline(always)]
+fn mac4(acc: i32, w: u32, even: u32, odd: u32) -> i32 {
+    let mut acc = acc;
+    // SAFETY: four register-only instructions on the operands below (`w` and `t` are
+    // scratch); no memory, no stack. `SMLAD` may set the sticky Q flag on overflow, so
+    // flags are not declared preserved; the bound in the module doc rules overflow out.
+    unsafe {
+        asm!(
+            "sxtb16 {t}, {w}",
+            "sxtb16 {w}, {w}, ror #8",
+            "smlad {acc}, {t}, {even}, {acc}",
+            "smlad {acc}, {w}, {odd}, {acc}",
+            acc = inout(reg) acc,
+            w = inout(reg) w => _,
+            t = out(reg) _,
+            even = in(reg) even,
+            odd = in(reg) odd,
+            options(pure, nomem, nostack),
+        );
+    }
+    acc
+}
+
+/// Activations of each group of four columns as the two words `SMLAD` pairs with the
+/// `SXTB16` halves of a weight word: `[x0 | x2 << 16, x1 | x3 << 16]`. Groups past
+/// `C / 4` are zero.
+#[inline(always)]
+fn pack<const C: usize>(q: &[i16; C]) -> [[u32; 2]; MAX_GROUPS] {
+    let lane = |v: i16| u32::from(v as u16);
+    let groups = q.as_chunks::<4>().0;
+    core::array::from_fn(|g| {
+        groups.get(g).map_or([0; 2], |x| {
+            [lane(x[0]) | lane(x[2]) << 16, lane(x[1]) | lane(x[3]) << 16]
+        })
+    })
+}
+
+/// Exact integer dot products of `R` rows with the packed activations.
+#[inline(always)]
+fn dot_rows<const C: usize, const R: usize>(
+    rows: &[[u8; C]; R],
+    xp: &[[u32; 2]; MAX_GROUPS],
+) -> [i32; R] {
+    let words: [&[[u8; 4]]; R] = core::array::from_fn(|r| rows[r].as_chunks::<4>().0);
+    let mut acc = [0i32; R];
+    let mut group = |g: usize| {
+        if let Some(&[even, odd]) = xp.get(g) {
+            for r in 0..R {
+                if let Some(w) = words[r].get(g) {
+                    acc[r] = mac4(acc[r], u32::from_le_bytes(*w), even, odd);
+                }
+            }
+        }
+    };
+    // Several groups per iteration cut the loop overhead; the last few run alone.
+    let mut g = 0;
+    while g + UNROLL <= C / 4 {
+        for u in 0..UNROLL {
+            group(g + u);
+        }
+        g += UNROLL;
+    }
+    while g < C / 4 {
+        group(g);
+        g += 1;
+    }
+    acc
+}
+
+/// [`super::matvec_i8`] with dual multiply-accumulates. Widths that are not a multiple of
+/// four or exceed [`MAX_COLS`] (none in `arch`) take the generic kernel.
+#[inline(always)]
+pub fn matvec_i8<const C: usize, const ADD: bool>(
+    w: &[u8],
+    scale: &[Le32],
+    b: &[Le32],
+    x: &QuantAct<C>,
+    y: &mut [f32],
+) {
+    if !C.is_multiple_of(4) || C > MAX_COLS {
+        super::matvec_i8_generic::<C, ADD>(w, scale, b, x, y);
+        return;
+    }
+    let xp = pack(&x.q);
+    let rows = w.as_chunks::<C>().0;
+    let n = rows.len().min(scale.len()).min(b.len()).min(y.len());
+    let (Some(rows), Some(scale), Some(b), Some(y)) =
+        (rows.get(..n), scale.get(..n), b.get(..n), y.get_mut(..n))
+    else {
+        return;
+    };
+    let (rq, rr) = rows.as_chunks::<ROWS>();
+    let (sq, sr) = scale.as_chunks::<ROWS>();
+    let (bq, br) = b.as_chunks::<ROWS>();
+    let (yq, yr) = y.as_chunks_mut::<ROWS>();
+    for (((r, s), b), y) in rq.iter().zip(sq).zip(bq).zip(yq) {
+        let acc = dot_rows::<C, ROWS>(r, &xp);
+        for k in 0..ROWS {
+            finish_row::<ADD>(acc[k], &s[k], &b[k], x.scale, &mut y[k]);
+        }
+    }
+    for (((r, s), b), y) in rr.iter().zip(sr).zip(br).zip(yr) {
+        let [acc] = dot_rows::<C, 1>(core::array::from_ref(r), &xp);
+        finish_row::<ADD>(acc, s, b, x.scale, y);
+    }
+}
