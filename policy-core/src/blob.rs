@@ -178,6 +178,12 @@ pub enum BlobError {
         /// Observation component.
         index: usize,
     },
+    /// The blob is valid but its precision's engine was left out of this build (f32
+    /// blobs without policy-core's `f32` feature).
+    PrecisionNotBuilt {
+        /// The blob's precision.
+        precision: Precision,
+    },
 }
 
 impl fmt::Display for BlobError {
@@ -216,6 +222,9 @@ impl fmt::Display for BlobError {
             }
             BlobError::BadScale { name, index } => {
                 write!(f, "scale {name}[{index}] is not finite and positive")
+            }
+            BlobError::PrecisionNotBuilt { precision } => {
+                write!(f, "this build has no {} engine", precision.name())
             }
             BlobError::BadNormalizer { index } => {
                 write!(f, "normalizer.std[{index}] is not positive")

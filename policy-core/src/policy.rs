@@ -172,9 +172,15 @@ trait Kern {
     fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &Self::Act<C>, y: &mut [f32]);
 }
 
+#[cfg(feature = "f32")]
 struct F32K;
+/// Without the `f32` feature `from_blob` refuses f32 blobs, so the dispatch's f32 arms are
+/// never taken; naming the int8 arithmetic there keeps one dispatch and links no f32 code.
+#[cfg(not(feature = "f32"))]
+type F32K = I8K;
 struct I8K;
 
+#[cfg(feature = "f32")]
 impl Kern for F32K {
     type Act<const C: usize> = [f32; C];
     #[inline(always)]
@@ -285,6 +291,10 @@ impl<'a> Policy<'a> {
             }
         })?;
         let precision = header.precision;
+        #[cfg(not(feature = "f32"))]
+        if precision == Precision::F32 {
+            return Err(BlobError::PrecisionNotBuilt { precision });
+        }
         let f32s = |i: usize| tensors.get(i).map_or(&[][..], |b| b.as_chunks::<4>().0);
         let linear = |i: usize| {
             let w = match precision {

@@ -230,6 +230,7 @@ fn variant(e: &BlobError) -> &'static str {
         BlobError::NonFiniteWeight { .. } => "NonFiniteWeight",
         BlobError::BadScale { .. } => "BadScale",
         BlobError::BadNormalizer { .. } => "BadNormalizer",
+        BlobError::PrecisionNotBuilt { .. } => "PrecisionNotBuilt",
     }
 }
 

@@ -86,7 +86,7 @@ pub fn test(root: &Path) -> Result<(), String> {
     let blob = Path::new("policy-core/tests/data/deployed-int8.blob");
     for name in ["mps2-an386", "mps2-an500"] {
         let board = board(name)?;
-        build(root, board, blob, "")?;
+        build(root, board, blob, "", false)?;
         check_kernel(board, &image(root, name, "", true))?;
     }
     crate::cargo(
@@ -135,7 +135,7 @@ fn check_kernel(board: &Board, bench: &Path) -> Result<(), String> {
 pub fn demo_image(root: &Path, blob: &Path) -> Result<PathBuf, String> {
     setup(root)?;
     let board = board("mps2-an386")?;
-    build(root, board, blob, "-demo")?;
+    build(root, board, blob, "-demo", false)?;
     Ok(image(root, board.name, "-demo", false))
 }
 
@@ -244,10 +244,12 @@ pub fn image(root: &Path, board: &str, tag: &str, bench: bool) -> PathBuf {
 
 /// Builds the board crate for `board` with `blob` in flash and `panic-never` (the link
 /// fails if any panic path survives), and copies the images to [`image`]`(…, tag, …)`.
+/// `f32`: link policy-core's f32 engine (needed for an f32 blob; the int8 images leave
+/// it out).
 ///
 /// # Errors
 /// The build failed or its output is missing.
-pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str) -> Result<(), String> {
+pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str, f32: bool) -> Result<(), String> {
     let target_dir = root.join("target").join("embedded").join(board.name);
     let flags = format!(
         "-C linker=ld.lld -C linker-flavor=ld.lld -C link-arg=-Tlink.x -C target-cpu={}",
@@ -262,7 +264,11 @@ pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str) -> Result<(), S
         "--target",
         board.triple,
         "--features",
-        "panic-never",
+        if f32 {
+            "panic-never,f32"
+        } else {
+            "panic-never"
+        },
         "--bin",
         "bench",
     ];

@@ -26,9 +26,9 @@ fn kib(bytes: u64) -> String {
 /// Builds the link image (int8) and measurement images (int8 and f32) of `board` and
 /// measures them.
 fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
-    embedded::build(root, board, Path::new(INT8_BLOB), "")?;
+    embedded::build(root, board, Path::new(INT8_BLOB), "", false)?;
     let int8 = embedded::measure(board, &embedded::image(root, board.name, "", true))?;
-    embedded::build(root, board, Path::new(F32_BLOB), "-f32")?;
+    embedded::build(root, board, Path::new(F32_BLOB), "-f32", true)?;
     let f32 = embedded::measure(board, &embedded::image(root, board.name, "-f32", true))?;
     let elf = embedded::image(root, board.name, "", !board.link);
     let s = embedded::sections(&elf)?;

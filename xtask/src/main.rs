@@ -316,6 +316,18 @@ fn test(root: &Path) -> Result<(), String> {
         ],
     )?;
     cargo(root, &["test", "--workspace"])?;
+    // policy-core as the int8 board image builds it: without the f32 engine.
+    cargo(
+        root,
+        &[
+            "test",
+            "-p",
+            "policy-core",
+            "--no-default-features",
+            "--test",
+            "precisions",
+        ],
+    )?;
     // Builds that fail if policy-core's guarantees break: no reachable panic on the step
     // path (no-panic, needs fat LTO), none in a whole no_std firmware image, and the
     // footprint budgets (the bench exits non-zero when one is exceeded).
