@@ -125,7 +125,13 @@ impl<const C: usize> QuantAct<C> {
     /// [`QuantAct::new`] in place.
     #[inline(always)]
     pub fn set(&mut self, x: &[f32; C]) {
-        let m = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        // `a > m` rather than `f32::max`: the same result (a NaN never compares greater,
+        // and `max` ignores NaN too), without `max`'s NaN handling, which costs Cortex-M4
+        // FPUs (no VMAXNM) several instructions per element.
+        let m = x.iter().fold(0.0f32, |m, v| {
+            let a = v.abs();
+            if a > m { a } else { m }
+        });
         if m <= 0.0 || !m.is_finite() {
             *self = Self::ZERO;
             return;
@@ -296,7 +302,13 @@ mod tests {
             *v = (i as f32 - 13.5) * 0.173;
         }
         let q = QuantAct::new(&x);
-        let m = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        // `a > m` rather than `f32::max`: the same result (a NaN never compares greater,
+        // and `max` ignores NaN too), without `max`'s NaN handling, which costs Cortex-M4
+        // FPUs (no VMAXNM) several instructions per element.
+        let m = x.iter().fold(0.0f32, |m, v| {
+            let a = v.abs();
+            if a > m { a } else { m }
+        });
         assert_eq!(q.scale, m / ACT_Q_MAX);
         for (v, &qi) in x.iter().zip(&q.q) {
             assert!((qi as f32 * q.scale - v).abs() <= 0.5 * q.scale * 1.0001);

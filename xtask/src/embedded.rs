@@ -14,6 +14,8 @@ const SYSTEM_RUSTC: &str = "/usr/bin/rustc";
 const SYSTEM_CARGO: &str = "/usr/bin/cargo";
 const RUST_SRC: &str = "/usr/lib/rustlib/src/rust/library/core/Cargo.toml";
 const BOARD_CRATE: &str = "firmware/boards/mps2";
+/// Profile override of the f32 images (see [`build`]).
+pub const F32_OPT_LEVEL: &str = "profile.release.package.policy-core.opt-level=3";
 
 /// One emulated board: how to build for it and how QEMU runs it.
 pub struct Board {
@@ -274,6 +276,12 @@ pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str, f32: bool) -> R
     ];
     if board.link {
         args.extend(["--bin", "subsume-board"]);
+    }
+    if f32 {
+        // The deployed (int8) images build policy-core at opt-level "s" (the board crate's
+        // profile); the f32 engine's kernels need loop unrolling to be comparable, so its
+        // measurement image is built at 3.
+        args.extend(["--config", F32_OPT_LEVEL]);
     }
     println!(
         "xtask: [{}] {SYSTEM_CARGO} {} (blob {})",

@@ -34,8 +34,6 @@ pub const MAX_COLS: usize = 128;
 const MAX_GROUPS: usize = MAX_COLS / 4;
 /// Rows computed together, sharing each activation load.
 const ROWS: usize = 4;
-/// Groups of four columns per loop iteration.
-const UNROLL: usize = 2;
 
 /// Four multiply-accumulates: `acc + w0·x0 + w1·x1 + w2·x2 + w3·x3` for the int8 weights
 /// `w0..w3` of `w` (little-endian) and the activations packed by [`pack`] (`even` holds
@@ -80,36 +78,68 @@ fn pack<const C: usize>(q: &[i16; C]) -> [[u32; 2]; MAX_GROUPS] {
     })
 }
 
-/// Exact integer dot products of `R` rows with the packed activations.
+/// Exact integer dot products of four rows with the packed activations, two groups of
+/// four columns per iteration. Written out (accumulators and weight words by name, no
+/// array indexed by a loop variable) so that the accumulators stay in registers at every
+/// optimisation level, `opt-level = "s"` included, without relying on loop unrolling;
+/// the four rows are `C` bytes apart, so one address per group serves them all.
 #[inline(always)]
-fn dot_rows<const C: usize, const R: usize>(
-    rows: &[[u8; C]; R],
-    xp: &[[u32; 2]; MAX_GROUPS],
-) -> [i32; R] {
-    let words: [&[[u8; 4]]; R] = core::array::from_fn(|r| rows[r].as_chunks::<4>().0);
-    let mut acc = [0i32; R];
-    let mut group = |g: usize| {
-        if let Some(&[even, odd]) = xp.get(g) {
-            for r in 0..R {
-                if let Some(w) = words[r].get(g) {
-                    acc[r] = mac4(acc[r], u32::from_le_bytes(*w), even, odd);
-                }
-            }
-        }
-    };
-    // Several groups per iteration cut the loop overhead; the last few run alone.
+fn dot4<const C: usize>(rows: &[[u8; C]; ROWS], xp: &[[u32; 2]; MAX_GROUPS]) -> [i32; ROWS] {
+    let mut acc = [0; ROWS];
     let mut g = 0;
-    while g + UNROLL <= C / 4 {
-        for u in 0..UNROLL {
-            group(g + u);
-        }
-        g += UNROLL;
-    }
     while g < C / 4 {
-        group(g);
+        acc = group4(acc, column(rows, g), packed(xp, g));
         g += 1;
     }
     acc
+}
+
+/// The exact integer dot product of one row with the packed activations.
+#[inline(always)]
+fn dot1<const C: usize>(row: &[u8; C], xp: &[[u32; 2]; MAX_GROUPS]) -> i32 {
+    let mut acc = 0;
+    let mut g = 0;
+    while g < C / 4 {
+        let [even, odd] = packed(xp, g);
+        acc = mac4(acc, word(row, g), even, odd);
+        g += 1;
+    }
+    acc
+}
+
+/// One group of four columns of four rows.
+#[inline(always)]
+fn group4(acc: [i32; ROWS], w: [u32; ROWS], [even, odd]: [u32; 2]) -> [i32; ROWS] {
+    let ([a0, a1, a2, a3], [w0, w1, w2, w3]) = (acc, w);
+    [
+        mac4(a0, w0, even, odd),
+        mac4(a1, w1, even, odd),
+        mac4(a2, w2, even, odd),
+        mac4(a3, w3, even, odd),
+    ]
+}
+
+/// Weight word `g` (columns `4g..4g + 4`) of each of the four rows.
+#[inline(always)]
+fn column<const C: usize>(rows: &[[u8; C]; ROWS], g: usize) -> [u32; ROWS] {
+    let [r0, r1, r2, r3] = rows;
+    [word(r0, g), word(r1, g), word(r2, g), word(r3, g)]
+}
+
+/// Weight word `g` of `row`, little-endian (0 past the row's end, which the callers'
+/// loop bounds rule out, so the check compiles away).
+#[inline(always)]
+fn word<const C: usize>(row: &[u8; C], g: usize) -> u32 {
+    row.as_chunks::<4>()
+        .0
+        .get(g)
+        .map_or(0, |w| u32::from_le_bytes(*w))
+}
+
+/// Packed activation words of group `g` (zeros past the end, ruled out as in [`word`]).
+#[inline(always)]
+fn packed(xp: &[[u32; 2]; MAX_GROUPS], g: usize) -> [u32; 2] {
+    xp.get(g).copied().unwrap_or([0; 2])
 }
 
 /// [`super::matvec_i8`] with dual multiply-accumulates. Widths that are not a multiple of
@@ -139,13 +169,13 @@ pub fn matvec_i8<const C: usize, const ADD: bool>(
     let (bq, br) = b.as_chunks::<ROWS>();
     let (yq, yr) = y.as_chunks_mut::<ROWS>();
     for (((r, s), b), y) in rq.iter().zip(sq).zip(bq).zip(yq) {
-        let acc = dot_rows::<C, ROWS>(r, &xp);
+        let acc = dot4::<C>(r, &xp);
         for k in 0..ROWS {
             finish_row::<ADD>(acc[k], &s[k], &b[k], x.scale, &mut y[k]);
         }
     }
     for (((r, s), b), y) in rr.iter().zip(sr).zip(br).zip(yr) {
-        let [acc] = dot_rows::<C, 1>(core::array::from_ref(r), &xp);
+        let acc = dot1::<C>(r, &xp);
         finish_row::<ADD>(acc, s, b, x.scale, y);
     }
 }
