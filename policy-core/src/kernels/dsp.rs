@@ -169,10 +169,14 @@ pub fn matvec_i8<const C: usize, const ADD: bool>(
     let (bq, br) = b.as_chunks::<ROWS>();
     let (yq, yr) = y.as_chunks_mut::<ROWS>();
     for (((r, s), b), y) in rq.iter().zip(sq).zip(bq).zip(yq) {
-        let acc = dot4::<C>(r, &xp);
-        for k in 0..ROWS {
-            finish_row::<ADD>(acc[k], &s[k], &b[k], x.scale, &mut y[k]);
-        }
+        // By name, not by a loop over the four: at "s" such a loop is not unrolled and the
+        // accumulators would go through the stack.
+        let [a0, a1, a2, a3] = dot4::<C>(r, &xp);
+        let ([s0, s1, s2, s3], [b0, b1, b2, b3], [y0, y1, y2, y3]) = (s, b, y);
+        finish_row::<ADD>(a0, s0, b0, x.scale, y0);
+        finish_row::<ADD>(a1, s1, b1, x.scale, y1);
+        finish_row::<ADD>(a2, s2, b2, x.scale, y2);
+        finish_row::<ADD>(a3, s3, b3, x.scale, y3);
     }
     for (((r, s), b), y) in rr.iter().zip(sr).zip(br).zip(yr) {
         let acc = dot1::<C>(r, &xp);
