@@ -63,6 +63,22 @@ fn mutate(p: &[u8], family: Family, rng: &mut ChaCha8Rng) -> (u8, Vec<u8>) {
     (frame::VERSION, p)
 }
 
+/// The spellings PROTOCOL.md's step 6 names: an overlong varint variant index decodes,
+/// but is not how postcard writes the payload, so the frame is refused without a reply.
+#[test]
+fn overlong_varints_in_a_payload_are_non_canonical() {
+    let mut buf = [0u8; MAX_FRAME];
+    let mut obs = vec![0x84, 0x00]; // Observation (4), index in two bytes
+    obs.extend(std::iter::repeat_n(0u8, 4 * 28));
+    for payload in [vec![0x80, 0x00], vec![0x86, 0x00], obs] {
+        let wire = frame::encode_raw(frame::VERSION, 1, &payload, &mut buf).unwrap();
+        assert!(
+            matches!(frame::decode(wire), Err(FrameError::NonCanonical)),
+            "{payload:02x?}"
+        );
+    }
+}
+
 #[test]
 fn hundred_thousand_resealed_mutations_give_frames_or_typed_errors() {
     let blob = export::encode(

@@ -19,30 +19,12 @@ use std::time::{Duration, Instant};
 use crate::link::transport::exec::Captured;
 use crate::link::{LinkError, StreamTransport, Transport as _};
 
-/// An emulated board QEMU can run the link image on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Board {
-    /// Name in `qemu:<name>`, QEMU's `-machine`.
-    pub name: &'static str,
-    /// QEMU's `-cpu`.
-    pub cpu: &'static str,
+mod boards {
+    include!("../../firmware/boards/mps2/boards.rs");
 }
-
-/// Boards with the CMSDK UART the link image drives (same memory map, one source).
-pub const BOARDS: [Board; 3] = [
-    Board {
-        name: "mps2-an386",
-        cpu: "cortex-m4",
-    },
-    Board {
-        name: "mps2-an500",
-        cpu: "cortex-m7",
-    },
-    Board {
-        name: "mps2-an385",
-        cpu: "cortex-m3",
-    },
-];
+/// The emulated boards, one table for the harness and `xtask`
+/// (`firmware/boards/mps2/boards.rs`); `qemu:<board>` takes those with the link UART.
+pub use boards::{BOARDS, Board};
 
 /// Which board, which image.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -61,7 +43,7 @@ impl QemuSpec {
             Some(_) => return None,
             None => (s, PathBuf::from(format!("target/embedded/{s}.elf"))),
         };
-        let board = *BOARDS.iter().find(|b| b.name == name)?;
+        let board = *BOARDS.iter().find(|b| b.link && b.name == name)?;
         Some(QemuSpec { board, image })
     }
 }
@@ -118,7 +100,7 @@ pub fn spawn(spec: &QemuSpec) -> Result<StreamTransport, LinkError> {
         });
     }
     let mut cmd = Command::new("qemu-system-arm");
-    cmd.args(["-machine", spec.board.name, "-cpu", spec.board.cpu])
+    cmd.args(["-machine", spec.board.machine, "-cpu", spec.board.cpu])
         .args(["-nodefaults", "-display", "none", "-monitor", "none"])
         .args(["-net", "none", "-chardev", "stdio,id=link,signal=off"])
         .args(["-serial", "chardev:link"])
@@ -135,7 +117,7 @@ pub fn spawn(spec: &QemuSpec) -> Result<StreamTransport, LinkError> {
     }
     let child = Captured::spawn(
         &mut cmd,
-        &format!("qemu-system-arm -machine {}", spec.board.name),
+        &format!("qemu-system-arm -machine {}", spec.board.machine),
     )?;
     let (ready_tx, ready) = mpsc::channel();
     let stdout = FirstByte {

@@ -17,49 +17,10 @@ const BOARD_CRATE: &str = "firmware/boards/mps2";
 /// Profile override of the f32 images (see [`build`]).
 pub const F32_OPT_LEVEL: &str = "profile.release.package.policy-core.opt-level=3";
 
-/// One emulated board: how to build for it and how QEMU runs it.
-pub struct Board {
-    /// Name used on the command line (`qemu:<name>`) and in file names.
-    pub name: &'static str,
-    /// QEMU `-machine` and `-cpu`.
-    pub machine: &'static str,
-    pub cpu: &'static str,
-    /// Rust target triple (`-C target-cpu` is `cpu`).
-    pub triple: &'static str,
-    /// Whether the board has the CMSDK UART the link image drives.
-    pub link: bool,
+mod boards {
+    include!("../../firmware/boards/mps2/boards.rs");
 }
-
-pub const BOARDS: [Board; 4] = [
-    Board {
-        name: "mps2-an386",
-        machine: "mps2-an386",
-        cpu: "cortex-m4",
-        triple: "thumbv7em-none-eabihf",
-        link: true,
-    },
-    Board {
-        name: "mps2-an500",
-        machine: "mps2-an500",
-        cpu: "cortex-m7",
-        triple: "thumbv7em-none-eabihf",
-        link: true,
-    },
-    Board {
-        name: "mps2-an385",
-        machine: "mps2-an385",
-        cpu: "cortex-m3",
-        triple: "thumbv7m-none-eabi",
-        link: true,
-    },
-    Board {
-        name: "microbit",
-        machine: "microbit",
-        cpu: "cortex-m0",
-        triple: "thumbv6m-none-eabi",
-        link: false,
-    },
-];
+pub use boards::{BOARDS, Board};
 
 /// The board called `name`.
 fn board(name: &str) -> Result<&'static Board, String> {
