@@ -16,10 +16,15 @@
 //! instructions: no memory access, no stack, no control flow; loads and the loop stay in
 //! Rust, where the compiler checks them.
 //!
+//! The activations stay on the host's i16 grid (`QuantAct`): quantising them to int8 would
+//! let `SMLAD`-style kernels pack four per word, but would change the result, and the
+//! target must compute exactly what the host computes. They are only re-ordered.
+//!
 //! Exactness: every product is an int8 weight (|w| ≤ 128) times an i16 activation
-//! (|x| ≤ 32767, `QuantAct`), so |w·x| ≤ 4,194,176 < 2²²; a row has at most
-//! [`MAX_COLS`] = 128 columns (`arch`: the widest input is `FEATURE_DIM`), so every
-//! partial sum, and the sum, stays below 128 · 2²² = 2²⁹ < 2³¹. `SMLAD` therefore never
+//! (|x| ≤ 32768; `QuantAct` writes at most 32767), so |w·x| ≤ 2²²; a row has at most
+//! [`MAX_COLS`] = 128 columns (`arch`: the widest input is `FEATURE_DIM`; wider inputs
+//! take the generic kernel), so every partial sum, and the sum, is at most
+//! 128 · 2²² = 2²⁹ < 2³¹ in magnitude. `SMLAD` therefore never
 //! wraps (nor sets the Q flag), the generic kernel's wrapping sums never wrap either, and
 //! both compute the same exact integer; the f32 epilogue is the same function
 //! ([`super::finish_row`]), so the outputs are bit-identical.
