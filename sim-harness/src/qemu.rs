@@ -53,7 +53,7 @@ fn exit_reason(code: i32) -> &'static str {
     match code {
         0 => "the image exited",
         1 => "QEMU failed (or the image stopped without a code)",
-        2 => "the blob in flash is invalid",
+        2 => "the blob in flash is invalid or of a precision not built in",
         3 => "HardFault",
         4 => "unexpected exception",
         5 => "panic",

@@ -24,7 +24,7 @@ pub static BLOB: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/policy.blob")
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
 pub enum Fatal {
-    /// The blob in flash failed `Policy::from_blob`.
+    /// The blob in flash failed `Policy::from_blob` (invalid, or f32 in an int8-only image).
     BadBlob = 2,
     /// A HardFault (bus error, undefined instruction, lockup cause).
     HardFault = 3,
@@ -38,7 +38,7 @@ impl Fatal {
     /// The reason in words, as the harness prints it.
     pub const fn reason(self) -> &'static str {
         match self {
-            Fatal::BadBlob => "the blob in flash is invalid",
+            Fatal::BadBlob => "the blob in flash is invalid or of a precision not built in",
             Fatal::HardFault => "HardFault",
             Fatal::UnexpectedException => "unexpected exception",
             Fatal::Panic => "panic",
