@@ -83,11 +83,12 @@ fn pack<const C: usize>(q: &[i16; C]) -> [[u32; 2]; MAX_GROUPS] {
     })
 }
 
-/// Exact integer dot products of four rows with the packed activations, two groups of
-/// four columns per iteration. Written out (accumulators and weight words by name, no
-/// array indexed by a loop variable) so that the accumulators stay in registers at every
+/// Exact integer dot products of four rows with the packed activations, one group of four
+/// columns per iteration. Written out (accumulators and weight words by name, no array
+/// indexed by a loop variable) so that the accumulators stay in registers at every
 /// optimisation level, `opt-level = "s"` included, without relying on loop unrolling;
-/// the four rows are `C` bytes apart, so one address per group serves them all.
+/// the four rows are `C` bytes apart, so one address per group serves them all. (Two
+/// groups per iteration need more registers than the core has and spill: slower.)
 #[inline(always)]
 fn dot4<const C: usize>(rows: &[[u8; C]; ROWS], xp: &[[u32; 2]; MAX_GROUPS]) -> [i32; ROWS] {
     let mut acc = [0; ROWS];
