@@ -56,7 +56,10 @@ fn mismatches_for<const C: usize, const ADD: bool>(rows: usize, alternate: bool)
     let w = WEIGHTS.get(..rows * C).unwrap_or(&[]);
     let scale: [Le32; CHECK_ROWS] = core::array::from_fn(|r| (0.01 * (r + 1) as f32).to_le_bytes());
     let bias: [Le32; CHECK_ROWS] = core::array::from_fn(|r| (r as f32 - 4.0).to_le_bytes());
-    let (s, b) = (scale.get(..rows).unwrap_or(&[]), bias.get(..rows).unwrap_or(&[]));
+    let (s, b) = (
+        scale.get(..rows).unwrap_or(&[]),
+        bias.get(..rows).unwrap_or(&[]),
+    );
     let mut fast = [0.5f32; CHECK_ROWS];
     let mut slow = [0.5f32; CHECK_ROWS];
     let (Some(f), Some(g)) = (fast.get_mut(..rows), slow.get_mut(..rows)) else {

@@ -54,12 +54,14 @@ fn kernel_figures() {
     for _ in 0..KERNEL_RUNS {
         kernel::timed_layer(w, &x, &mut y);
     }
-    report("kernel_ticks", u64::from(systick::since(t0, systick::now())));
+    report(
+        "kernel_ticks",
+        u64::from(systick::since(t0, systick::now())),
+    );
     report(
         "kernel_macs",
         u64::from(KERNEL_RUNS) * (kernel::TIMED_ROWS * kernel::TIMED_COLS) as u64,
     );
-
 }
 
 #[entry]
@@ -67,7 +69,10 @@ fn main() -> ! {
     systick::start();
     report("stack_capacity_bytes", stack::capacity() as u64);
     report("calibration_instructions", 2 * u64::from(CALIBRATION));
-    report("calibration_ticks", u64::from(systick::calibrate(CALIBRATION)));
+    report(
+        "calibration_ticks",
+        u64::from(systick::calibrate(CALIBRATION)),
+    );
 
     // The caller's share of every peak below: this frame (its locals) and the reset code.
     report("main_frame_bytes", stack::depth() as u64);
@@ -100,7 +105,10 @@ fn main() -> ! {
     for t in 0..STEPS {
         core::hint::black_box(observation(core::hint::black_box(t)));
     }
-    report("observations_ticks", u64::from(systick::since(t0, systick::now())));
+    report(
+        "observations_ticks",
+        u64::from(systick::since(t0, systick::now())),
+    );
     report("checksum_finite", u64::from(checksum.is_finite()));
 
     kernel_figures();
