@@ -97,6 +97,15 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
             )
         ),
         format!(
+            "| | int8 step: instructions in its matrix products (timed alone) / elsewhere | {} / {} |",
+            fmt(instructions(&int8, "products_ticks", steps), 0),
+            fmt(
+                i8s.zip(instructions(&int8, "products_ticks", steps))
+                    .map(|(all, products)| all - products),
+                0
+            )
+        ),
+        format!(
             "| | int8 kernel vs the portable kernel: outputs that differ | {} |",
             int8.get("kernel_mismatches")
                 .map_or("?".into(), |n| n.to_string())

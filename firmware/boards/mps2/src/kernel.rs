@@ -103,3 +103,46 @@ pub fn timed_layer(w: &[u8], x: &QuantAct<TIMED_COLS>, y: &mut [f32; TIMED_ROWS]
 pub fn timed_input() -> QuantAct<TIMED_COLS> {
     activations::<TIMED_COLS>(false)
 }
+
+/// Inputs of [`step_products`]: activations of each width the step's layers read.
+pub struct StepInputs {
+    obs: QuantAct<28>,
+    features: QuantAct<128>,
+    hidden: QuantAct<32>,
+}
+
+/// Activations for [`step_products`].
+pub fn step_inputs() -> StepInputs {
+    StepInputs {
+        obs: activations(false),
+        features: activations(true),
+        hidden: activations(false),
+    }
+}
+
+/// The int8 matrix products of one deterministic deployed step, with the shapes and in the
+/// order `Policy::step` runs them (features 28→128 and 128→128, the LSTM's input and
+/// recurrent halves, actor, critic, one head's mean), on weights `w` (any bytes, at least
+/// 128 × 128). Timing it beside the step splits the step into products and the rest.
+#[inline(never)]
+pub fn step_products(w: &[u8], x: &StepInputs, y: &mut [f32; TIMED_ROWS]) {
+    const S: [Le32; TIMED_ROWS] = [[0, 0, 0x80, 0x3f]; TIMED_ROWS];
+    let w = black_box(w);
+    let (y128, y64, y5, y3, y1) = (
+        &mut y[..],
+        &mut [0.0f32; 64],
+        &mut [0.0f32; 5],
+        &mut [0.0f32; 3],
+        &mut [0.0f32; 1],
+    );
+    matvec_i8::<28, false>(w, &S, &S, black_box(&x.obs), y128);
+    matvec_i8::<128, false>(w, &S, &S, black_box(&x.features), y128);
+    for _ in 0..2 {
+        matvec_i8::<128, false>(w, &S, &S, black_box(&x.features), y64);
+        matvec_i8::<32, true>(w, &S, &S, black_box(&x.hidden), y64);
+    }
+    matvec_i8::<32, false>(w, &S, &S, black_box(&x.hidden), y3);
+    matvec_i8::<32, false>(w, &S, &S, black_box(&x.hidden), y1);
+    matvec_i8::<128, false>(w, &S, &S, black_box(&x.features), y5);
+    black_box((y64, y5, y3, y1));
+}

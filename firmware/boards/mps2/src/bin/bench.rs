@@ -58,6 +58,16 @@ fn kernel_figures() {
         "kernel_ticks",
         u64::from(systick::since(t0, systick::now())),
     );
+    // The products of one step alone, STEPS times: the step's share in them.
+    let inputs = kernel::step_inputs();
+    let t0 = systick::now();
+    for _ in 0..STEPS {
+        kernel::step_products(w, &inputs, &mut y);
+    }
+    report(
+        "products_ticks",
+        u64::from(systick::since(t0, systick::now())),
+    );
     report(
         "kernel_macs",
         u64::from(KERNEL_RUNS) * (kernel::TIMED_ROWS * kernel::TIMED_COLS) as u64,
