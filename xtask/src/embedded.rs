@@ -14,50 +14,13 @@ const SYSTEM_RUSTC: &str = "/usr/bin/rustc";
 const SYSTEM_CARGO: &str = "/usr/bin/cargo";
 const RUST_SRC: &str = "/usr/lib/rustlib/src/rust/library/core/Cargo.toml";
 const BOARD_CRATE: &str = "firmware/boards/mps2";
+/// Profile override of the f32 images (see [`build`]).
+pub const F32_OPT_LEVEL: &str = "profile.release.package.policy-core.opt-level=3";
 
-/// One emulated board: how to build for it and how QEMU runs it.
-pub struct Board {
-    /// Name used on the command line (`qemu:<name>`) and in file names.
-    pub name: &'static str,
-    /// QEMU `-machine` and `-cpu`.
-    pub machine: &'static str,
-    pub cpu: &'static str,
-    /// Rust target triple (`-C target-cpu` is `cpu`).
-    pub triple: &'static str,
-    /// Whether the board has the CMSDK UART the link image drives.
-    pub link: bool,
+mod boards {
+    include!("../../firmware/boards/mps2/boards.rs");
 }
-
-pub const BOARDS: [Board; 4] = [
-    Board {
-        name: "mps2-an386",
-        machine: "mps2-an386",
-        cpu: "cortex-m4",
-        triple: "thumbv7em-none-eabihf",
-        link: true,
-    },
-    Board {
-        name: "mps2-an500",
-        machine: "mps2-an500",
-        cpu: "cortex-m7",
-        triple: "thumbv7em-none-eabihf",
-        link: true,
-    },
-    Board {
-        name: "mps2-an385",
-        machine: "mps2-an385",
-        cpu: "cortex-m3",
-        triple: "thumbv7m-none-eabi",
-        link: true,
-    },
-    Board {
-        name: "microbit",
-        machine: "microbit",
-        cpu: "cortex-m0",
-        triple: "thumbv6m-none-eabi",
-        link: false,
-    },
-];
+pub use boards::{BOARDS, Board};
 
 /// The board called `name`.
 fn board(name: &str) -> Result<&'static Board, String> {
@@ -67,8 +30,9 @@ fn board(name: &str) -> Result<&'static Board, String> {
         .ok_or_else(|| format!("unknown board `{name}`"))
 }
 
-/// `cargo xtask test`'s part: builds the M4 and M7 link images (panic-never) and runs the
-/// QEMU tests (handshake on both, closed-loop parity and bit-exactness on the M4). Skipped
+/// `cargo xtask test`'s part: builds the M4 and M7 link images (panic-never), checks their
+/// int8 kernel against the portable one on the target, and runs the QEMU tests (handshake
+/// on both, closed-loop parity and bit-exactness on the M4). Skipped
 /// with a warning where the toolchain is missing and cannot be installed (not root).
 ///
 /// # Errors
@@ -84,7 +48,9 @@ pub fn test(root: &Path) -> Result<(), String> {
     setup(root)?;
     let blob = Path::new("policy-core/tests/data/deployed-int8.blob");
     for name in ["mps2-an386", "mps2-an500"] {
-        build(root, board(name)?, blob, "")?;
+        let board = board(name)?;
+        build(root, board, blob, "", false)?;
+        check_kernel(board, &image(root, name, "", true))?;
     }
     crate::cargo(
         root,
@@ -100,6 +66,30 @@ pub fn test(root: &Path) -> Result<(), String> {
     )
 }
 
+/// Runs the measurement image and requires its int8 kernel (the dual-MAC DSP kernel on
+/// the M4 and M7) to match the portable kernel bit for bit (`src/kernel.rs` of the board
+/// crate).
+fn check_kernel(board: &Board, bench: &Path) -> Result<(), String> {
+    let m = measure(board, bench)?;
+    match m.get("kernel_mismatches") {
+        Some(0) => {
+            println!(
+                "xtask: [{}] int8 kernel bit-identical to the portable kernel",
+                board.name
+            );
+            Ok(())
+        }
+        Some(n) => Err(format!(
+            "{}: {n} int8 kernel outputs differ from the portable kernel",
+            board.name
+        )),
+        None => Err(format!(
+            "{}: the measurement image reported no kernel check",
+            board.name
+        )),
+    }
+}
+
 /// The M4 link image with the demo's freshly trained `blob` in flash, at
 /// `target/embedded/mps2-an386-demo.elf`.
 ///
@@ -108,7 +98,7 @@ pub fn test(root: &Path) -> Result<(), String> {
 pub fn demo_image(root: &Path, blob: &Path) -> Result<PathBuf, String> {
     setup(root)?;
     let board = board("mps2-an386")?;
-    build(root, board, blob, "-demo")?;
+    build(root, board, blob, "-demo", false)?;
     Ok(image(root, board.name, "-demo", false))
 }
 
@@ -217,10 +207,12 @@ pub fn image(root: &Path, board: &str, tag: &str, bench: bool) -> PathBuf {
 
 /// Builds the board crate for `board` with `blob` in flash and `panic-never` (the link
 /// fails if any panic path survives), and copies the images to [`image`]`(…, tag, …)`.
+/// `f32`: link policy-core's f32 engine (needed for an f32 blob; the int8 images leave
+/// it out).
 ///
 /// # Errors
 /// The build failed or its output is missing.
-pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str) -> Result<(), String> {
+pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str, f32: bool) -> Result<(), String> {
     let target_dir = root.join("target").join("embedded").join(board.name);
     let flags = format!(
         "-C linker=ld.lld -C linker-flavor=ld.lld -C link-arg=-Tlink.x -C target-cpu={}",
@@ -235,12 +227,22 @@ pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str) -> Result<(), S
         "--target",
         board.triple,
         "--features",
-        "panic-never",
+        if f32 {
+            "panic-never,f32"
+        } else {
+            "panic-never"
+        },
         "--bin",
         "bench",
     ];
     if board.link {
         args.extend(["--bin", "subsume-board"]);
+    }
+    if f32 {
+        // The deployed (int8) images build policy-core at opt-level "s" (the board crate's
+        // profile); the f32 engine's kernels need loop unrolling to be comparable, so its
+        // measurement image is built at 3.
+        args.extend(["--config", F32_OPT_LEVEL]);
     }
     println!(
         "xtask: [{}] {SYSTEM_CARGO} {} (blob {})",

@@ -26,9 +26,9 @@ fn kib(bytes: u64) -> String {
 /// Builds the link image (int8) and measurement images (int8 and f32) of `board` and
 /// measures them.
 fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
-    embedded::build(root, board, Path::new(INT8_BLOB), "")?;
+    embedded::build(root, board, Path::new(INT8_BLOB), "", false)?;
     let int8 = embedded::measure(board, &embedded::image(root, board.name, "", true))?;
-    embedded::build(root, board, Path::new(F32_BLOB), "-f32")?;
+    embedded::build(root, board, Path::new(F32_BLOB), "-f32", true)?;
     let f32 = embedded::measure(board, &embedded::image(root, board.name, "-f32", true))?;
     let elf = embedded::image(root, board.name, "", !board.link);
     let s = embedded::sections(&elf)?;
@@ -84,6 +84,31 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
             "| | instructions per MAC: int8 / f32 | {} / {} |",
             fmt(i8s.map(|v| v / MACS_PER_STEP), 2),
             fmt(f32s.map(|v| v / MACS_PER_STEP), 2)
+        ),
+        format!(
+            "| | instructions per MAC, int8 kernel alone (128×128 layer) | {} |",
+            fmt(
+                int8.get("kernel_macs").and_then(|&n| instructions(
+                    &int8,
+                    "kernel_ticks",
+                    n as f64
+                )),
+                2
+            )
+        ),
+        format!(
+            "| | int8 step: instructions in its matrix products (timed alone) / elsewhere | {} / {} |",
+            fmt(instructions(&int8, "products_ticks", steps), 0),
+            fmt(
+                i8s.zip(instructions(&int8, "products_ticks", steps))
+                    .map(|(all, products)| all - products),
+                0
+            )
+        ),
+        format!(
+            "| | int8 kernel vs the portable kernel: outputs that differ | {} |",
+            int8.get("kernel_mismatches")
+                .map_or("?".into(), |n| n.to_string())
         ),
         format!(
             "| | instructions per frame handled (int8 step + decode/encode) | {} |",

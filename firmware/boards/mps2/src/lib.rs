@@ -1,6 +1,6 @@
 //! Board support shared by the images of this crate: the policy blob in flash, the CMSDK
 //! UART, Arm semihosting (exit codes and measurement output under QEMU), SysTick, stack
-//! painting, and the panic and fault handlers.
+//! painting, the int8 kernel check, and the panic and fault handlers.
 //!
 //! One source for every board: MPS2 AN385 (Cortex-M3), AN386 (M4F), AN500 (M7) and, for
 //! the measurement image only, the micro:bit (M0). What differs is the target triple,
@@ -8,6 +8,7 @@
 #![no_std]
 #![warn(missing_docs)]
 
+pub mod kernel;
 pub mod semihosting;
 pub mod stack;
 pub mod systick;
@@ -23,7 +24,7 @@ pub static BLOB: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/policy.blob")
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
 pub enum Fatal {
-    /// The blob in flash failed `Policy::from_blob`.
+    /// The blob in flash failed `Policy::from_blob` (invalid, or f32 in an int8-only image).
     BadBlob = 2,
     /// A HardFault (bus error, undefined instruction, lockup cause).
     HardFault = 3,
@@ -37,7 +38,7 @@ impl Fatal {
     /// The reason in words, as the harness prints it.
     pub const fn reason(self) -> &'static str {
         match self {
-            Fatal::BadBlob => "the blob in flash is invalid",
+            Fatal::BadBlob => "the blob in flash is invalid or of a precision not built in",
             Fatal::HardFault => "HardFault",
             Fatal::UnexpectedException => "unexpected exception",
             Fatal::Panic => "panic",
