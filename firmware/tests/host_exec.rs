@@ -13,6 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use sim_harness::link::{ControllerSpec, LinkOptions};
 use sim_harness::linked::{self, Faults, RunConfig};
 use sim_harness::parity::{self, ParityConfig, Thresholds};
+use sim_harness::rollout::Conditions;
 use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Scene, Task};
 
@@ -120,12 +121,29 @@ fn firmware_host_refuses_bad_blobs_and_usage() {
 }
 
 fn run(controller: &ControllerSpec, blob: &[u8], faults: Faults, seeds: &[u64]) -> linked::Run {
+    run_in(
+        controller,
+        blob,
+        faults,
+        &Conditions::ideal(Object::Cube),
+        seeds,
+    )
+}
+
+fn run_in(
+    controller: &ControllerSpec,
+    blob: &[u8],
+    faults: Faults,
+    conditions: &Conditions,
+    seeds: &[u64],
+) -> linked::Run {
     let cfg = RunConfig {
         scene: scene(),
         task: Task::Rotated,
         blob,
         controller,
         link: LinkOptions::default(),
+        conditions,
         faults,
         fault_seed: 5,
         threads: 2,
@@ -168,11 +186,15 @@ fn exec_controller_detects_every_corruption_and_survives_drops() {
     let faults = Faults {
         drop_prob: 0.1,
         corrupt_prob: 0.2,
-        noise_sigma: 0.01,
-        latency_steps: 1,
     };
-    let loopback = run(&ControllerSpec::Loopback, &blob, faults, &seeds);
-    let linked = run(&exec(&path), &blob, faults, &seeds);
+    // Under the realistic profile (sensor noise, one step of delay, dynamics).
+    let realistic = Conditions::new(
+        sim_harness::conditions::Profile::realistic(),
+        sim_harness::conditions::Perturbation::None,
+        Object::Cube,
+    );
+    let loopback = run_in(&ControllerSpec::Loopback, &blob, faults, &realistic, &seeds);
+    let linked = run_in(&exec(&path), &blob, faults, &realistic, &seeds);
     let l = &linked.link;
     assert!(
         l.corrupted_tx + l.corrupted_rx > 20 && l.dropped_tx + l.dropped_rx > 10,
@@ -203,6 +225,7 @@ fn parity_over_exec_equals_parity_in_process() {
             reference: &reference,
             controller,
             link: LinkOptions::default(),
+            conditions: &Conditions::ideal(Object::Cube),
             threads: 2,
             thresholds: Thresholds::default(),
         };

@@ -43,8 +43,8 @@ enum Command {
     /// Closed-loop parity of a candidate blob against an f32 reference blob on the same
     /// seeds; writes parity.json and exits with status 2 when a threshold is missed.
     Parity(ParityArgs),
-    /// Sweep fault levels (noise, dropped frames, corrupted bytes, added latency); writes
-    /// faults.csv, faults.json and faults.svg under --out.
+    /// Sweep fault levels (sensor noise, dropped frames, corrupted bytes, latency) on top of
+    /// a condition profile; writes faults.csv, faults.json and faults.svg under --out.
     Faults(FaultsArgs),
     /// Render episodes of a policy headlessly to F.gif, F.mp4 (needs ffmpeg) or a directory
     /// of PNG frames: one frame per control step, with step, behaviour and success.
@@ -137,7 +137,9 @@ struct FaultsArgs {
     /// Output directory (created if missing).
     #[arg(long)]
     out: PathBuf,
-    /// Observation noise σ levels.
+    /// Sensor noise levels, as multiples of the `realistic` profile's (object position 5 mm
+    /// per step + 3 mm bias, yaw 3°, gripper 1 mm, fingers 0.5 mm; velocities by finite
+    /// differences) [default: 0,0.5,1,1.5,2].
     #[arg(long, value_delimiter = ',')]
     noise: Option<Vec<f64>>,
     /// Dropped-frame probabilities.
@@ -146,10 +148,12 @@ struct FaultsArgs {
     /// Corrupted-frame probabilities.
     #[arg(long, value_delimiter = ',')]
     corrupt: Option<Vec<f64>>,
-    /// Added latency levels, control steps.
+    /// Latency levels: the observation this many control steps old (the profile's
+    /// `delay_steps`) [default: 0,1,2,3,5].
     #[arg(long, value_delimiter = ',')]
     latency: Option<Vec<f64>>,
-    /// Seed of the fault draws (default: --seed).
+    /// Seed of the link-fault draws (dropped and corrupted frames; default: --seed). Sensor
+    /// noise is seeded by the episode seed, as in every other command.
     #[arg(long)]
     fault_seed: Option<u64>,
     #[command(flatten)]
@@ -173,6 +177,8 @@ struct RunArgs {
     /// Worker threads (each with its own link; serial uses one).
     #[arg(long, default_value_t = 2)]
     threads: usize,
+    #[command(flatten)]
+    conditions: sim_harness::conditions::ConditionArgs,
 }
 
 impl RunArgs {
@@ -182,6 +188,13 @@ impl RunArgs {
         let task: Task = self.task.parse()?;
         let object: Object = self.object.parse()?;
         Ok((controller, task, Scene::load(object)?))
+    }
+
+    /// The conditions of `--profile` and `--perturb` for the scene's object.
+    fn conditions(&self, scene: &Scene) -> Result<sim_harness::rollout::Conditions, RunError> {
+        self.conditions
+            .conditions(scene.object())
+            .map_err(|e| RunError::Invalid(e.to_string()))
     }
 
     fn link(&self) -> LinkOptions {
@@ -196,6 +209,7 @@ fn parity_cmd(args: ParityArgs) -> Result<ExitCode, RunError> {
     let (run, seed, out) = (&args.run, args.seed, &args.out);
     let (candidate, reference) = (read_blob(&args.blob)?, read_blob(&args.reference)?);
     let (controller, task, scene) = run.open("inproc")?;
+    let conditions = run.conditions(&scene)?;
     let cfg = ParityConfig {
         candidate: &candidate,
         reference: &reference,
@@ -203,6 +217,7 @@ fn parity_cmd(args: ParityArgs) -> Result<ExitCode, RunError> {
         task,
         controller: &controller,
         link: run.link(),
+        conditions: &conditions,
         threads: run.threads,
         thresholds: Thresholds {
             max_delta_pp: args.max_delta_pp,
@@ -214,9 +229,11 @@ fn parity_cmd(args: ParityArgs) -> Result<ExitCode, RunError> {
         serde_json::to_string_pretty(&report).map_err(|e| RunError::Invalid(e.to_string()))?;
     atomic_file::write(out, (json + "\n").as_bytes())?;
     eprintln!(
-        "parity: {} episodes, reference {:.1} %, candidate {:.1} % ({:+.2} pp), agreement {:.4}, \
+        "parity: {} episodes ({}, {}), reference {:.1} %, candidate {:.1} % ({:+.2} pp), agreement {:.4}, \
          max |action err| {:.2e}, latency p50/p99 {:?}/{:?} us; wrote {}",
         report.episodes,
+        report.profile.name,
+        report.perturbation.name(),
         100.0 * report.reference_success,
         100.0 * report.candidate_success,
         report.success_delta_pp,
@@ -240,12 +257,14 @@ fn faults_cmd(args: FaultsArgs) -> Result<ExitCode, RunError> {
     let run = &args.run;
     let blob = read_blob(&args.blob)?;
     let (controller, task, scene) = run.open("loopback")?;
+    let conditions = run.conditions(&scene)?;
     let cfg = RunConfig {
         scene: &scene,
         task,
         blob: &blob,
         controller: &controller,
         link: run.link(),
+        conditions: &conditions,
         faults: Faults::default(),
         fault_seed: args.fault_seed.unwrap_or(args.seed),
         threads: run.threads,

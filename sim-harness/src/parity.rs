@@ -6,14 +6,21 @@
 //! rates, the candidate is replayed open-loop on the reference's own observations: the
 //! share of steps where its arbiter picks the same behaviour, and its action error there,
 //! separate the model's error from the compounding of a closed loop.
+//!
+//! Both run under the same [`Conditions`] (profile and perturbation, recorded in the
+//! report): the open-loop replay feeds the candidate what the reference's sensor reported,
+//! and with the same episode seeds both see the same sensor draws, so the gripper
+//! divergence measured on those inputs is the true trajectories' (shifted by the delay).
 
 use policy_core::{Policy, Precision};
 use serde::Serialize;
 
+use crate::conditions::{Perturbation, Profile};
 use crate::error::RunError;
 use crate::layout::{GRIP_POS, POLICY_ACTION_LEN};
 use crate::link::{ControllerSpec, LinkOptions, LinkStats};
 use crate::linked::{Faults, Run, RunConfig, Trace, in_chunks, link_threads, run_linked};
+use crate::rollout::Conditions;
 
 /// Gripper distance, metres, at which two closed-loop trajectories count as diverged.
 pub const DIVERGENCE_M: f64 = 0.01;
@@ -85,6 +92,9 @@ pub struct ParityReport {
     pub episodes: usize,
     pub seed: u64,
     pub controller: String,
+    /// The condition profile both models ran under.
+    pub profile: Profile,
+    pub perturbation: Perturbation,
     pub reference_success: f64,
     pub candidate_success: f64,
     pub success_delta_pp: f64,
@@ -116,6 +126,9 @@ pub struct ParityConfig<'a> {
     pub reference: &'a [u8],
     pub controller: &'a ControllerSpec,
     pub link: LinkOptions,
+    /// What both models see and how the world behaves ([`Conditions::ideal`] for the
+    /// plain simulator).
+    pub conditions: &'a Conditions,
     pub threads: usize,
     pub thresholds: Thresholds,
 }
@@ -147,6 +160,7 @@ pub fn run(cfg: &ParityConfig<'_>, seed: u64, seeds: &[u64]) -> Result<ParityRep
         blob,
         controller,
         link: cfg.link.clone(),
+        conditions: cfg.conditions,
         faults: Faults::default(),
         fault_seed: 0,
         threads: cfg.threads,
@@ -339,6 +353,8 @@ fn compare(
         episodes: r.episodes.len(),
         seed,
         controller: cfg.controller.to_string(),
+        profile: cfg.conditions.profile.clone(),
+        perturbation: cfg.conditions.perturbation,
         reference_success,
         candidate_success,
         success_delta_pp,

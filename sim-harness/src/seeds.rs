@@ -17,8 +17,6 @@ use rand_chacha::ChaCha8Rng;
 pub enum Stream {
     /// The choreographer's worker generators.
     A3cWorker,
-    /// Observation noise of a linked run (ASCII "noise").
-    ObservationNoise,
     /// A condition profile's sensor noise and calibration bias, per episode.
     Sensor,
     /// A condition profile's dynamics draw, per episode.
@@ -33,7 +31,6 @@ impl Stream {
     const fn salt(self) -> u64 {
         match self {
             Stream::A3cWorker => 0xA3C0,
-            Stream::ObservationNoise => 0x006E_6F69_7365,
             // ASCII "sensor", "dynamo", "knock".
             Stream::Sensor => 0x7365_6E73_6F72,
             Stream::Dynamics => 0x6479_6E61_6D6F,
@@ -111,7 +108,6 @@ mod tests {
     fn streams_of_one_seed_differ() {
         let all = [
             Stream::A3cWorker,
-            Stream::ObservationNoise,
             Stream::Sensor,
             Stream::Dynamics,
             Stream::Knock,

@@ -8,10 +8,12 @@ use sim_harness::linked::{Faults, RunConfig};
 use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Task};
 
+use sim_harness::rollout::Conditions;
+
 mod common;
 
 /// The columns of `faults.csv`, in order (scripts and the README read them by name).
-const CSV_HEADER: &str = "fault,level,episodes,success_rate,sim_faults,steps,ok,firmware_safe,\
+const CSV_HEADER: &str = "fault,level,profile,perturbation,episodes,success_rate,sim_faults,steps,ok,firmware_safe,\
 harness_safe,dropped_tx,dropped_rx,corrupted_tx,corrupted_rx,undetected_tx,undetected_rx,\
 detection_rate,rx_rejected,firmware_rejected,firmware_gaps,stale_rx,nacks,timeouts,\
 latency_p50_us,latency_p99_us";
@@ -29,6 +31,7 @@ fn tiny_sweep_counts_every_fault_and_is_reproducible() {
         blob: &blob,
         controller: &ControllerSpec::Loopback,
         link: LinkOptions::default(),
+        conditions: &Conditions::ideal(Object::Cube),
         faults: Faults::default(),
         fault_seed: 7,
         threads: 2,
@@ -73,7 +76,7 @@ fn tiny_sweep_counts_every_fault_and_is_reproducible() {
     assert_eq!(corrupt.detection_rate, 1.0);
     assert!(corrupt.firmware_rejected >= corrupt.link.corrupted_tx);
     assert_eq!(corrupt.link.rx_rejected, corrupt.link.corrupted_rx);
-    let noise = get("noise_sigma", 0.2);
+    let noise = get("noise_scale", 0.2);
     assert_eq!(noise.link.harness_safe, 0);
     // Same seeds, same sweep (latency aside).
     let again = faults::sweep(&cfg, &seeds, &levels).unwrap();
@@ -99,11 +102,28 @@ fn tiny_sweep_counts_every_fault_and_is_reproducible() {
     );
     let cols = CSV_HEADER.split(',').count();
     assert!(csv.lines().all(|l| l.split(',').count() == cols));
-    // Floats as Rust prints them: the fault-free row reads `noise_sigma,0,3,...`.
+    // Floats as Rust prints them: the fault-free row reads `noise_scale,0,ideal,none,3,...`.
     assert!(
-        csv.lines().nth(1).unwrap().starts_with("noise_sigma,0,3,"),
+        csv.lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("noise_scale,0,ideal,none,3,"),
         "{csv}"
     );
+    // Each level's profile is the base with the level applied: one noise model.
+    assert_eq!(noise.profile.name, "ideal+noise0.2x");
+    assert_eq!(
+        noise.profile.sensor,
+        sim_harness::conditions::Profile::realistic()
+            .sensor
+            .scaled(0.2)
+    );
+    let delay = get("delay_steps", 2.0);
+    assert_eq!(
+        (delay.profile.name.as_str(), delay.profile.delay_steps),
+        ("ideal+delay2", 2)
+    );
+    assert!(delay.profile.sensor.is_exact());
     let empty = faults::report::to_csv(&[]).unwrap();
     assert_eq!(empty, format!("{CSV_HEADER}\n"));
     let svg = faults::plot::to_svg(&rows).unwrap();
@@ -136,7 +156,7 @@ fn the_faults_cli_writes_its_outputs() {
             "--seed",
             "3",
             "--noise",
-            "0,0.01",
+            "0,1",
             "--drop",
             "0.1",
             "--corrupt",
@@ -160,6 +180,100 @@ fn the_faults_cli_writes_its_outputs() {
     }
     let csv = std::fs::read_to_string(out.join("faults.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 5);
+}
+
+/// `--profile realistic --perturb knock`: every row of faults.json and the parity report
+/// record the conditions they ran under.
+#[test]
+fn faults_and_parity_record_their_profile() {
+    let dir = tempfile::tempdir().unwrap();
+    let ck = export::Checkpoint::random(ModelKind::Deployed, 54);
+    let (c, r) = (dir.path().join("i8.blob"), dir.path().join("f32.blob"));
+    std::fs::write(&c, export::encode(&ck, Precision::Int8).unwrap()).unwrap();
+    std::fs::write(&r, export::encode(&ck, Precision::F32).unwrap()).unwrap();
+    let harness = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_sim-harness"))
+            .args(args)
+            .args([
+                "--profile",
+                "realistic",
+                "--perturb",
+                "knock",
+                "--threads",
+                "1",
+            ])
+            .args(["--episodes", "1", "--seed", "2"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let out = dir.path().join("sweep");
+    let (blob, out_s) = (c.to_str().unwrap(), out.to_str().unwrap());
+    harness(&[
+        "faults",
+        "--blob",
+        blob,
+        "--out",
+        out_s,
+        "--noise",
+        "1,2",
+        "--drop",
+        "0.1",
+        "--corrupt",
+        "0",
+        "--latency",
+        "0",
+    ]);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("faults.json")).unwrap()).unwrap();
+    let names: Vec<(&str, &str, u64)> = json
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| {
+            (
+                row["profile"]["name"].as_str().unwrap(),
+                row["perturbation"].as_str().unwrap(),
+                row["profile"]["delay_steps"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        names,
+        [
+            ("realistic", "knock", 1),
+            ("realistic+noise2x", "knock", 1),
+            ("realistic", "knock", 1),
+            ("realistic", "knock", 1),
+            ("realistic+delay0", "knock", 0),
+        ]
+    );
+    let csv = std::fs::read_to_string(out.join("faults.csv")).unwrap();
+    assert!(
+        csv.lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("noise_scale,1,realistic,knock,1,")
+    );
+    let parity_json = dir.path().join("parity.json");
+    harness(&[
+        "parity",
+        "--blob",
+        blob,
+        "--reference",
+        r.to_str().unwrap(),
+        "--out",
+        parity_json.to_str().unwrap(),
+        "--min-agreement",
+        "0",
+        "--max-delta-pp",
+        "100",
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&parity_json).unwrap()).unwrap();
+    assert_eq!(report["profile"]["name"], "realistic");
+    assert_eq!(report["profile"]["delay_steps"], 1);
+    assert_eq!(report["perturbation"], "knock");
 }
 
 #[test]

@@ -15,6 +15,8 @@ use sim_harness::rollout::Controller;
 use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, RunError, Task};
 
+use sim_harness::rollout::Conditions;
+
 mod common;
 
 fn blob() -> Vec<u8> {
@@ -74,6 +76,7 @@ fn loopback_equals_inproc_bit_for_bit() {
             blob: &blob,
             controller,
             link: LinkOptions::default(),
+            conditions: &Conditions::ideal(Object::Cube),
             faults: Faults::default(),
             fault_seed: 0,
             threads: 2,
@@ -104,7 +107,7 @@ fn a_silent_firmware_costs_the_deadline_and_yields_the_safe_action() {
         Some(policy.crc()),
     )
     .unwrap();
-    let mut ctl = LinkedController::new(Box::new(link), Faults::default());
+    let mut ctl = LinkedController::new(Box::new(link));
     ctl.reset();
     for _ in 0..3 {
         let t0 = Instant::now();
@@ -136,7 +139,7 @@ fn the_harness_safe_action_keeps_the_last_gripper_command() {
         answer: 1,
     };
     let link = FramedLink::connect(flaky, &opts, None).unwrap();
-    let mut ctl = LinkedController::new(Box::new(link), Faults::default());
+    let mut ctl = LinkedController::new(Box::new(link));
     ctl.reset();
     assert_eq!(ctl.act(&[0.1; 28]), first);
     assert_ne!(first[4], 0.0);
@@ -146,35 +149,13 @@ fn the_harness_safe_action_keeps_the_last_gripper_command() {
     }
 }
 
+/// Latency is the condition profile's `delay_steps` now (see `linked_conditions.rs`); the
+/// link itself adds none.
 #[test]
-fn added_latency_delays_actions_by_k_steps() {
+fn a_dropped_frame_is_reported_as_dropped() {
     let blob = blob();
     let policy = Policy::from_blob(&blob).unwrap();
     let inputs: Vec<[f32; 28]> = (0..6).map(|i| [0.05 * i as f32; 28]).collect();
-    let mut direct = sim_harness::link::InprocLink::new(policy);
-    direct.begin_episode(0).unwrap();
-    let want: Vec<[f32; 5]> = inputs
-        .iter()
-        .map(|x| direct.step(x).action.unwrap())
-        .collect();
-    let link = FramedLink::connect(
-        LoopbackTransport::new(policy),
-        &LinkOptions::default(),
-        None,
-    )
-    .unwrap();
-    let mut ctl = LinkedController::new(
-        Box::new(link),
-        Faults {
-            latency_steps: 2,
-            ..Faults::default()
-        },
-    );
-    ctl.reset();
-    let got: Vec<[f32; 5]> = inputs.iter().map(|x| ctl.act(x)).collect();
-    assert_eq!(got[0], policy_core::SAFE_ACTION);
-    assert_eq!(got[1], policy_core::SAFE_ACTION);
-    assert_eq!(&got[2..], &want[..4]);
     // Dropped frames: every step yields the harness's safe action.
     let lossy = LinkOptions {
         drop_prob: 1.0,
@@ -263,6 +244,7 @@ fn drops_and_corruption_need_a_framed_controller() {
         blob: &blob,
         controller: &ControllerSpec::Inproc,
         link: LinkOptions::default(),
+        conditions: &Conditions::ideal(Object::Cube),
         faults: Faults {
             drop_prob: 0.1,
             ..Faults::default()

@@ -6,6 +6,8 @@ use sim_harness::link::{ControllerSpec, LinkOptions};
 use sim_harness::parity::{self, ParityConfig, ParityReport, Thresholds};
 use sim_harness::{Object, Task};
 
+use sim_harness::rollout::Conditions;
+
 mod common;
 
 fn blob(kind: ModelKind, precision: Precision) -> Vec<u8> {
@@ -25,6 +27,7 @@ fn report(
         reference,
         controller,
         link: LinkOptions::default(),
+        conditions: &Conditions::ideal(Object::Cube),
         threads: 2,
         thresholds: Thresholds::default(),
     };
@@ -89,6 +92,7 @@ fn thresholds_decide_pass_and_fail() {
         blob(ModelKind::Deployed, Precision::Int8),
         blob(ModelKind::Deployed, Precision::F32),
     );
+    let ideal = Conditions::ideal(Object::Cube);
     let cfg = |t| ParityConfig {
         scene: common::scene(Object::Cube),
         task: Task::Rotated,
@@ -96,6 +100,7 @@ fn thresholds_decide_pass_and_fail() {
         reference: &r,
         controller: &ControllerSpec::Inproc,
         link: LinkOptions::default(),
+        conditions: &ideal,
         threads: 2,
         thresholds: t,
     };

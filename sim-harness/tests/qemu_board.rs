@@ -13,6 +13,8 @@ use sim_harness::parity::{self, ParityConfig, Thresholds};
 use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Task};
 
+use sim_harness::rollout::Conditions;
+
 mod common;
 
 const BOARD: &str = "mps2-an386";
@@ -72,6 +74,7 @@ fn closed_loop_over_the_emulated_uart_is_bit_exact_and_at_parity() {
             blob: &int8,
             controller: &controller,
             link: LinkOptions::default(),
+            conditions: &Conditions::ideal(Object::Cube),
             faults: Faults::default(),
             fault_seed: 0,
             threads: 2,
@@ -105,6 +108,7 @@ fn closed_loop_over_the_emulated_uart_is_bit_exact_and_at_parity() {
             reference: &f32,
             controller: &controller,
             link: LinkOptions::default(),
+            conditions: &Conditions::ideal(Object::Cube),
             threads: 2,
             // 20 episodes: success may differ by one episode either way (the 1,000-episode
             // run of `cargo xtask demo` holds the 1 pp goal).

@@ -265,3 +265,46 @@ fn mp4_without_ffmpeg_is_a_typed_error_and_writes_nothing() {
     );
     assert_eq!(std::fs::read_dir(dir.path()).expect("dir").count(), 0);
 }
+
+/// Recorded under a profile (noise, delay, dynamics, knock-length episodes), the replay
+/// reproduces every sensed input (it fails on any difference) and the results equal those
+/// of the plain rollout under the same conditions.
+#[test]
+fn rendering_under_conditions_does_not_change_the_rollout() {
+    use sim_harness::conditions::{Perturbation, Profile};
+    let scene = Scene::load(Object::Cube).expect("scene");
+    let seeds = sim_harness::seeds::harness_episode_seeds(4, 2);
+    let policy = Policy::from_blob(BLOB).expect("blob");
+    let conditions = rollout::Conditions::new(Profile::harsh(), Perturbation::Knock, Object::Cube);
+    let batch = rollout::run_episodes_in(
+        &scene,
+        Task::Rotated,
+        &seeds,
+        1,
+        || PolicyController::new(policy, Sequencing::Arbiter),
+        &conditions,
+    )
+    .expect("episodes");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let options = RenderOptions {
+        width: 64,
+        height: 48,
+        title: String::new(),
+    };
+    let mut controller = Sequenced::new(policy, Sequencing::Arbiter);
+    let out = dir.path().join("r.gif");
+    let report = sim_harness::render::render_episodes_in(
+        &scene,
+        Task::Rotated,
+        &seeds,
+        &mut controller,
+        &out,
+        &options,
+        &conditions,
+    )
+    .expect("render");
+    let results: Vec<_> = report.episodes.iter().map(|e| e.result.clone()).collect();
+    assert_eq!(results, batch);
+    assert!(report.episodes.iter().all(|e| e.actions.len() == 100));
+    assert_eq!(report.frames, 2 * frames_per_episode(100));
+}

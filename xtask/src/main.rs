@@ -162,7 +162,7 @@ fn demo(root: &Path) -> Result<(), String> {
             "--out",
             &path("faults"),
             "--noise",
-            "0,0.01,0.02",
+            "0,1,2",
             "--drop",
             "0,0.05,0.2",
             "--corrupt",

@@ -8,9 +8,10 @@ use serde::Serialize;
 use crate::seeds::Stream;
 
 /// Something done to the world during an episode (`--perturb`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Perturbation {
+    #[default]
     None,
     /// After the block is lifted, it is knocked out of the gripper to a random spot on the
     /// table; success means it still ends at the goal.
@@ -21,6 +22,16 @@ pub enum Perturbation {
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 #[error("unknown perturbation `{0}` (expected `none` or `knock`)")]
 pub struct UnknownPerturbation(pub String);
+
+impl Perturbation {
+    /// The name `--perturb` accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Perturbation::None => "none",
+            Perturbation::Knock => "knock",
+        }
+    }
+}
 
 impl std::str::FromStr for Perturbation {
     type Err = UnknownPerturbation;

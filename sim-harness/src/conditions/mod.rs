@@ -12,11 +12,13 @@
 //! observation's velocities are already "per control step"), so they carry the position
 //! noise, not a σ of their own.
 
+mod args;
 mod knock;
 mod sensor;
 #[cfg(test)]
 mod tests;
 
+pub use args::{ConditionArgs, ConditionArgsError};
 pub use knock::{
     KNOCK_EPISODE_STEPS, KNOCK_LATEST_AFTER_LIFT, KnockPlan, Knocker, LIFT_HEIGHT_M, Perturbation,
     UnknownPerturbation,
@@ -163,6 +165,54 @@ impl Profile {
         }
     }
 
+    /// This profile with its sensor noise replaced by `k` times `realistic`'s (`k` = 0: the
+    /// exact state); delay and dynamics unchanged. Noise sweeps are expressed this way, so
+    /// every noise level is a physical one. Named `<name>+noise<k>x` unless unchanged.
+    pub fn with_noise_scale(&self, k: f64) -> Profile {
+        let sensor = Profile::realistic().sensor.scaled(k);
+        Profile {
+            name: if sensor == self.sensor {
+                self.name.clone()
+            } else {
+                format!("{}+noise{k}x", self.name)
+            },
+            sensor,
+            ..self.clone()
+        }
+    }
+
+    /// This profile with `steps` control steps of latency; named `<name>+delay<steps>`
+    /// unless unchanged.
+    pub fn with_delay(&self, steps: usize) -> Profile {
+        Profile {
+            name: if steps == self.delay_steps {
+                self.name.clone()
+            } else {
+                format!("{}+delay{steps}", self.name)
+            },
+            delay_steps: steps,
+            ..self.clone()
+        }
+    }
+
+    /// This profile's world (dynamics) seen through an exact, immediate sensor: what a
+    /// privileged observer (the expert on the true state) acts on. Named `<name>/true-state`.
+    pub fn true_state(&self) -> Profile {
+        Profile {
+            name: format!("{}/true-state", self.name),
+            sensor: SensorNoise::EXACT,
+            delay_steps: 0,
+            ..self.clone()
+        }
+    }
+
+    /// Whether two profiles describe the same conditions (names aside).
+    pub fn same_conditions(&self, other: &Profile) -> bool {
+        self.sensor == other.sensor
+            && self.delay_steps == other.delay_steps
+            && self.dynamics == other.dynamics
+    }
+
     /// True when the policy sees the true state at once and the dynamics are nominal.
     pub fn is_ideal(&self) -> bool {
         self.sensor.is_exact() && self.delay_steps == 0 && self.dynamics == DynamicsRange::NOMINAL
@@ -182,6 +232,13 @@ impl Profile {
             object_mass: factor(self.dynamics.object_mass),
             table_friction: factor(self.dynamics.table_friction),
         }
+    }
+}
+
+impl Default for Profile {
+    /// [`Profile::ideal`].
+    fn default() -> Profile {
+        Profile::ideal()
     }
 }
 

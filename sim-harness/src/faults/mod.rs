@@ -2,10 +2,18 @@
 //! linked-run engine ([`crate::linked`]) on the same episode seeds, one [`SweepRow`] each.
 //! Its files (`faults.csv`, `faults.json`, `faults.svg`) are written by [`report`] and
 //! [`plot`].
+//!
+//! Every level is a change to the run's condition profile or its link: sensor noise is a
+//! multiple of the `realistic` profile's (per quantity, in physical units, with
+//! finite-difference velocities; [`Profile::with_noise_scale`]), latency is the profile's
+//! `delay_steps` (the observation is that many steps old; [`Profile::with_delay`]), and
+//! dropped or corrupted frames are link faults on top of the profile.
 
+use crate::conditions::{Perturbation, Profile};
 use crate::error::RunError;
 use crate::link::LinkStats;
 use crate::linked::{Faults, RunConfig, run_linked};
+use crate::rollout::Conditions;
 
 pub mod plot;
 pub mod report;
@@ -27,32 +35,39 @@ impl FaultKind {
         FaultKind::Latency,
     ];
 
-    /// The kind's column value in `faults.csv` (the [`Faults`] field it sets).
+    /// The kind's column value in `faults.csv`: what its level sets (`noise_scale`: the
+    /// sensor noise as a multiple of `realistic`'s; `delay_steps`: the profile's latency).
     pub fn name(self) -> &'static str {
         match self {
-            FaultKind::Noise => "noise_sigma",
+            FaultKind::Noise => "noise_scale",
             FaultKind::Drop => "drop_prob",
             FaultKind::Corrupt => "corrupt_prob",
-            FaultKind::Latency => "latency_steps",
+            FaultKind::Latency => "delay_steps",
         }
     }
 
-    /// Faults with only this kind at `level`.
-    pub fn at(self, level: f64) -> Faults {
+    /// The profile and link faults of this kind at `level`, on top of `base`.
+    pub fn at(self, level: f64, base: &Profile) -> (Profile, Faults) {
         let mut f = Faults::default();
-        match self {
-            FaultKind::Noise => f.noise_sigma = level,
-            FaultKind::Drop => f.drop_prob = level,
-            FaultKind::Corrupt => f.corrupt_prob = level,
-            FaultKind::Latency => f.latency_steps = level.max(0.0).round() as usize,
-        }
-        f
+        let profile = match self {
+            FaultKind::Noise => base.with_noise_scale(level.max(0.0)),
+            FaultKind::Latency => base.with_delay(level.max(0.0).round() as usize),
+            FaultKind::Drop => {
+                f.drop_prob = level;
+                base.clone()
+            }
+            FaultKind::Corrupt => {
+                f.corrupt_prob = level;
+                base.clone()
+            }
+        };
+        (profile, f)
     }
 
     /// Default sweep levels.
     pub fn default_levels(self) -> Vec<f64> {
         match self {
-            FaultKind::Noise => vec![0.0, 0.005, 0.01, 0.02, 0.05],
+            FaultKind::Noise => vec![0.0, 0.5, 1.0, 1.5, 2.0],
             FaultKind::Drop => vec![0.0, 0.01, 0.05, 0.1, 0.2],
             FaultKind::Corrupt => vec![0.0, 0.01, 0.05, 0.1, 0.2],
             FaultKind::Latency => vec![0.0, 1.0, 2.0, 3.0, 5.0],
@@ -65,6 +80,9 @@ impl FaultKind {
 pub struct SweepRow {
     pub fault: &'static str,
     pub level: f64,
+    /// The condition profile this level ran under (the base profile with the level applied).
+    pub profile: Profile,
+    pub perturbation: Perturbation,
     pub episodes: usize,
     pub success_rate: f64,
     pub sim_faults: usize,
@@ -76,8 +94,10 @@ pub struct SweepRow {
     pub latency_p99_us: Option<u32>,
 }
 
-/// Runs every level of every kind in `levels` on the same episode seeds. A zero level is
-/// the fault-free baseline; it is run once and reported under every kind.
+/// Runs every level of every kind in `levels` on the same episode seeds, each on top of
+/// `cfg.conditions` (the base profile and perturbation). A level that leaves the base
+/// unchanged (zero noise on an exact sensor, the base delay, no link faults) is the
+/// baseline; it is run once and reported under every kind.
 ///
 /// # Errors
 /// As [`run_linked`].
@@ -86,11 +106,12 @@ pub fn sweep(
     seeds: &[u64],
     levels: &[(FaultKind, Vec<f64>)],
 ) -> Result<Vec<SweepRow>, RunError> {
+    let base = &cfg.conditions.profile;
     let mut baseline: Option<SweepRow> = None;
     let mut rows = Vec::new();
     for (kind, levels) in levels {
         for &level in levels {
-            let faults = kind.at(level);
+            let (profile, faults) = kind.at(level, base);
             if faults.needs_frames() && !cfg.controller.is_framed() {
                 eprintln!(
                     "sim-harness: skipping {} = {level}: needs a framed controller",
@@ -98,11 +119,12 @@ pub fn sweep(
                 );
                 continue;
             }
+            let is_base = faults == Faults::default() && profile.same_conditions(base);
             let row = match &baseline {
-                Some(b) if faults == Faults::default() => b.clone(),
-                _ => measure(cfg, seeds, faults)?,
+                Some(b) if is_base => b.clone(),
+                _ => measure(cfg, seeds, profile, faults)?,
             };
-            if faults == Faults::default() {
+            if is_base {
                 baseline.get_or_insert_with(|| row.clone());
             }
             let row = SweepRow {
@@ -117,12 +139,21 @@ pub fn sweep(
     Ok(rows)
 }
 
-/// One linked run at `faults`, summarised (`fault` and `level` left for the caller).
-fn measure(cfg: &RunConfig<'_>, seeds: &[u64], faults: Faults) -> Result<SweepRow, RunError> {
+/// One linked run under `profile` with `faults`, summarised (`fault` and `level` left for
+/// the caller).
+fn measure(
+    cfg: &RunConfig<'_>,
+    seeds: &[u64],
+    profile: Profile,
+    faults: Faults,
+) -> Result<SweepRow, RunError> {
+    let perturbation = cfg.conditions.perturbation;
+    let conditions = Conditions::new(profile.clone(), perturbation, cfg.scene.object());
     let run = run_linked(
         &RunConfig {
             faults,
             link: cfg.link.clone(),
+            conditions: &conditions,
             ..*cfg
         },
         seeds,
@@ -131,6 +162,8 @@ fn measure(cfg: &RunConfig<'_>, seeds: &[u64], faults: Faults) -> Result<SweepRo
     Ok(SweepRow {
         fault: "",
         level: 0.0,
+        profile,
+        perturbation,
         episodes: run.episodes.len(),
         success_rate: run.success_rate(),
         sim_faults: run.sim_faults(),
@@ -145,9 +178,11 @@ fn measure(cfg: &RunConfig<'_>, seeds: &[u64], faults: Faults) -> Result<SweepRo
 
 fn log_row(row: &SweepRow) {
     eprintln!(
-        "sim-harness: {} = {:<6} success {:5.1} %  safe {}  undetected {}",
+        "sim-harness: {} = {:<6} ({}, {}) success {:5.1} %  safe {}  undetected {}",
         row.fault,
         row.level,
+        row.profile.name,
+        row.perturbation.name(),
         100.0 * row.success_rate,
         row.link.harness_safe + row.link.firmware_safe,
         row.link.undetected_tx + row.link.undetected_rx

@@ -1,4 +1,6 @@
-//! The sweep's files: `faults.csv` (one flat row per level, through `csv` + serde),
+//! The sweep's files: `faults.csv` (one flat row per level, through `csv` + serde; the
+//! `profile` column names the condition profile the level ran under, its full definition
+//! is in `faults.json`),
 //! `faults.json` (the rows as they are) and `faults.svg` ([`super::plot`]), written
 //! atomically.
 
@@ -36,6 +38,8 @@ struct CsvRow<'a> {
     fault: &'a str,
     #[serde(serialize_with = "shortest")]
     level: f64,
+    profile: &'a str,
+    perturbation: &'static str,
     episodes: usize,
     #[serde(serialize_with = "shortest")]
     success_rate: f64,
@@ -68,6 +72,8 @@ impl<'a> From<&'a SweepRow> for CsvRow<'a> {
         CsvRow {
             fault: r.fault,
             level: r.level,
+            profile: &r.profile.name,
+            perturbation: r.perturbation.name(),
             episodes: r.episodes,
             success_rate: r.success_rate,
             sim_faults: r.sim_faults,

@@ -1,12 +1,13 @@
 //! The linked-run engine: closed-loop episodes whose actions come over a
-//! [`PolicyLink`](crate::link::PolicyLink), one link per thread, with optional faults around
-//! it. Parity runs it without faults; fault sweeps ([`crate::faults`]) run it once per
-//! fault level.
+//! [`PolicyLink`](crate::link::PolicyLink), one link per thread, under a condition profile
+//! and with optional link faults. Parity runs it without link faults; fault sweeps
+//! ([`crate::faults`]) run it once per fault level.
 //!
-//! Observation noise and added latency are applied here, around the link
-//! ([`LinkedController`]), so they work for every controller; dropped and corrupted frames
-//! are applied inside framed links (see [`crate::link`]). Every random draw comes from
-//! ChaCha8 seeded by the fault seed and the episode seed ([`crate::seeds`]), so a run is
+//! What the policy sees and how the world behaves (sensor noise, delay, dynamics, knocks)
+//! come from [`Conditions`], the same model every other command uses, applied around the
+//! link by [`crate::rollout::run_episode_in`]; dropped and corrupted frames are applied
+//! inside framed links (see [`crate::link`]). Condition draws are seeded by the episode
+//! seed, link faults by the fault seed and the episode seed ([`crate::seeds`]), so a run is
 //! reproducible and independent of the thread count.
 
 use std::path::Path;
@@ -17,7 +18,7 @@ use crate::env::{FetchEnv, RewardKind, Task};
 use crate::error::{RunError, SimError};
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 use crate::link::{ControllerSpec, LinkError, LinkOptions, LinkStats};
-use crate::rollout::{EpisodeResult, run_episode};
+use crate::rollout::{Conditions, EpisodeResult, run_episode_in};
 use crate::scene::Scene;
 use crate::seeds::episode_fault_seed;
 
@@ -25,19 +26,15 @@ mod controller;
 
 pub use controller::LinkedController;
 
-/// Fault levels of one run; all zero means no faults.
+/// Link fault levels of one run; all zero means no faults. Sensor noise and latency are
+/// not link faults: they belong to the run's [`Conditions`] (a profile's `sensor` and
+/// `delay_steps`), so every command shares one noise model.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Faults {
-    /// Standard deviation of Gaussian noise added to the 25 observation floats (not the
-    /// goal, which a rig knows exactly).
-    pub noise_sigma: f64,
     /// Probability that a frame (either direction) is lost. Framed links only.
     pub drop_prob: f64,
     /// Probability that a frame (either direction) has bytes flipped. Framed links only.
     pub corrupt_prob: f64,
-    /// Actions are applied this many control steps late; the first steps apply the safe
-    /// action.
-    pub latency_steps: usize,
 }
 
 impl Faults {
@@ -50,9 +47,10 @@ impl Faults {
 /// What one episode's controller saw and did.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Trace {
-    /// Clean policy inputs, one per step (before noise).
+    /// Policy inputs as the controller received them, one per step (what the profile's
+    /// sensor reported; the true state's under `ideal`).
     pub inputs: Vec<[f32; POLICY_INPUT_LEN]>,
-    /// Actions the link returned (or the safe action substituted), before added latency.
+    /// Actions the link returned (or the safe action substituted).
     pub actions: Vec<[f32; POLICY_ACTION_LEN]>,
     /// Behaviour reported per step.
     pub behaviours: Vec<Option<u8>>,
@@ -98,6 +96,9 @@ pub struct RunConfig<'a> {
     pub blob: &'a [u8],
     pub controller: &'a ControllerSpec,
     pub link: LinkOptions,
+    /// What the policy sees and how the world behaves ([`Conditions::ideal`]: the plain
+    /// simulator, bit for bit).
+    pub conditions: &'a Conditions,
     pub faults: Faults,
     pub fault_seed: u64,
     pub threads: usize,
@@ -155,11 +156,12 @@ pub fn run_linked(cfg: &RunConfig<'_>, seeds: &[u64]) -> Result<Run, RunError> {
 fn run_part(cfg: &RunConfig<'_>, link_opts: &LinkOptions, seeds: &[u64]) -> Result<Part, RunError> {
     let mut env = FetchEnv::new(cfg.scene, cfg.task, RewardKind::Sparse)?;
     let link = cfg.controller.connect(cfg.blob, link_opts)?;
-    let mut ctl = LinkedController::new(link, cfg.faults);
+    let mut ctl = LinkedController::new(link);
+    let mut conditions = cfg.conditions.clone();
     let mut episodes = Vec::with_capacity(seeds.len());
     for &seed in seeds {
         ctl.set_fault_seed(episode_fault_seed(cfg.fault_seed, seed));
-        let result = run_episode(&mut env, &mut ctl, seed)?;
+        let result = run_episode_in(&mut env, &mut ctl, seed, &mut conditions)?;
         if let Some(e) = ctl.take_error() {
             let log = ctl.link_mut().close();
             return Err(match e {

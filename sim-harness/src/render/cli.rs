@@ -6,7 +6,8 @@ use std::process::ExitCode;
 use policy_core::Policy;
 use policy_core::arch::{Head, ModelKind};
 
-use super::{RenderError, RenderOptions, Sequenced, render_episodes, view};
+use super::{RenderError, RenderOptions, Sequenced, render_episodes_in, view};
+use crate::conditions::ConditionArgs;
 use crate::env::Task;
 use crate::rollout::Sequencing;
 use crate::scene::{Object, Scene};
@@ -37,6 +38,10 @@ pub struct RenderArgs {
     /// Only check that offscreen rendering works here (exit status 0 when it does).
     #[arg(long)]
     pub check: bool,
+    /// The conditions the episodes are recorded under (the policy sees the sensor's report;
+    /// the frames show the true state).
+    #[command(flatten)]
+    pub conditions: ConditionArgs,
 }
 
 /// Runs `sim-harness render` and reports errors on stderr.
@@ -53,6 +58,10 @@ pub fn run(args: &RenderArgs) -> ExitCode {
 fn render(args: &RenderArgs) -> Result<(), RenderError> {
     let task: Task = args.task.parse()?;
     let object: Object = args.object.parse()?;
+    let conditions = args
+        .conditions
+        .conditions(object)
+        .map_err(|e| RenderError::Invalid(e.to_string()))?;
     let scene = Scene::load(object)?;
     if args.check {
         view::probe(&scene)?;
@@ -87,14 +96,37 @@ fn render(args: &RenderArgs) -> Result<(), RenderError> {
     let options = RenderOptions {
         width: args.width,
         height: args.height,
-        title: blob_path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default(),
+        title: title(blob_path, &conditions),
     };
     let seeds = harness_episode_seeds(args.seed, args.episodes);
     let mut controller = Sequenced::new(policy, sequencing);
-    let report = render_episodes(&scene, task, &seeds, &mut controller, out, &options)?;
+    let report = render_episodes_in(
+        &scene,
+        task,
+        &seeds,
+        &mut controller,
+        out,
+        &options,
+        &conditions,
+    )?;
     eprintln!("{}", report.summary(out, &options));
     Ok(())
+}
+
+/// The title card's blob line: the file name, and the conditions unless they are ideal.
+fn title(blob: &std::path::Path, conditions: &crate::rollout::Conditions) -> String {
+    let name = blob
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let perturbation = conditions.perturbation;
+    if conditions.profile.is_ideal() && perturbation == crate::conditions::Perturbation::None {
+        name
+    } else {
+        format!(
+            "{name} ({}, {})",
+            conditions.profile.name,
+            perturbation.name()
+        )
+    }
 }

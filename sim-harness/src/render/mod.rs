@@ -19,10 +19,10 @@ use std::time::Instant;
 
 use policy_core::Policy;
 
-use crate::env::{FetchEnv, MAX_EPISODE_STEPS, RewardKind, Task};
+use crate::env::{FetchEnv, RewardKind, Task};
 use crate::error::SimError;
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
-use crate::rollout::{EpisodeResult, PolicyController, Sequencing};
+use crate::rollout::{Conditions, EpisodeResult, PolicyController, Sequencing};
 use crate::scene::Scene;
 use overlay::{Canvas, Status};
 use record::{Decision, Narrated, RecordedEpisode};
@@ -152,17 +152,38 @@ pub fn render_episodes<N: Narrated + ?Sized>(
     out: &Path,
     options: &RenderOptions,
 ) -> Result<RenderReport, RenderError> {
+    let ideal = Conditions::ideal(scene.object());
+    render_episodes_in(scene, task, seeds, controller, out, options, &ideal)
+}
+
+/// [`render_episodes`] under `conditions`: each episode is recorded as
+/// [`crate::rollout::run_episode_in`] runs it (the controller sees the sensor's report) and
+/// replayed under the same conditions; the frames show the true state.
+///
+/// # Errors
+/// As [`render_episodes`].
+pub fn render_episodes_in<N: Narrated + ?Sized>(
+    scene: &Scene,
+    task: Task,
+    seeds: &[u64],
+    controller: &mut N,
+    out: &Path,
+    options: &RenderOptions,
+    conditions: &Conditions,
+) -> Result<RenderReport, RenderError> {
     if seeds.is_empty() {
         return Err(RenderError::Invalid("no episodes to render".into()));
     }
     let view = View::new(scene, options.width, options.height)?;
     let sink = encode::open(out, options.width, options.height)?;
     let mut env = FetchEnv::new(scene, task, RewardKind::Sparse)?;
+    let mut recording = conditions.clone();
     let episodes = seeds
         .iter()
-        .map(|&seed| record::record_episode(&mut env, controller, seed))
+        .map(|&seed| record::record_episode_in(&mut env, controller, seed, &mut recording))
         .collect::<Result<Vec<_>, _>>()?;
     let mut film = Film {
+        conditions,
         view,
         sink,
         options,
@@ -186,6 +207,7 @@ pub fn render_episodes<N: Narrated + ?Sized>(
 
 /// The renderer, the sink and the frame being drawn, with their timings.
 struct Film<'o> {
+    conditions: &'o Conditions,
     view: View,
     sink: Box<dyn encode::FrameSink>,
     options: &'o RenderOptions,
@@ -223,7 +245,8 @@ impl Film<'_> {
         episode: &RecordedEpisode,
     ) -> Result<(), RenderError> {
         let steps = episode.actions.len();
-        let success = record::replay_episode(env, episode, |env, k, observation| {
+        let conditions = self.conditions;
+        let success = record::replay_episode(env, episode, conditions, |env, k, observation| {
             let t = Instant::now();
             let mut frame = std::mem::take(&mut self.frame);
             frame.copy_from_slice(self.view.frame(env)?);
@@ -240,7 +263,7 @@ impl Film<'_> {
             let decision = episode.decisions.get(k.min(steps.saturating_sub(1)));
             let status = Status {
                 episode: (i + 1, n),
-                step: (k, MAX_EPISODE_STEPS),
+                step: (k, env.episode_steps()),
                 behaviour: decision.and_then(|d| d.behaviour.map(|b| (b, d.probability))),
                 success: observation.goal_distance() < crate::env::DISTANCE_THRESHOLD,
             };

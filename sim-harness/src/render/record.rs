@@ -3,10 +3,16 @@
 //! and is then replayed from the same initial conditions with the recorded actions, one
 //! rendered frame per step. The replay checks every step's policy input against the
 //! recorded one, so a replay that drifted would be an error, not a wrong video.
+//!
+//! Under a condition profile the recording runs through [`rollout::run_episode_in`], and
+//! the replay repeats what the conditions did: the episode's dynamics and length, the
+//! sensor (whose draws are seeded by the episode seed, so it reports the same inputs
+//! again) and the knock.
 
-use crate::env::{FetchEnv, Observation};
+use crate::conditions::{KNOCK_EPISODE_STEPS, KnockPlan, Knocker, Perturbation, Sensor};
+use crate::env::{FetchEnv, MAX_EPISODE_STEPS, Observation};
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
-use crate::rollout::{self, Controller, EpisodeResult, PolicyController};
+use crate::rollout::{self, Conditions, Controller, EpisodeResult, PolicyController};
 
 use super::RenderError;
 
@@ -93,13 +99,27 @@ pub fn record_episode<N: Narrated + ?Sized>(
     controller: &mut N,
     seed: u64,
 ) -> Result<RecordedEpisode, RenderError> {
+    let mut ideal = Conditions::ideal(env.object());
+    record_episode_in(env, controller, seed, &mut ideal)
+}
+
+/// [`record_episode`] under `conditions`, exactly as [`rollout::run_episode_in`] runs it.
+///
+/// # Errors
+/// A simulator error of the episode.
+pub fn record_episode_in<N: Narrated + ?Sized>(
+    env: &mut FetchEnv,
+    controller: &mut N,
+    seed: u64,
+    conditions: &mut Conditions,
+) -> Result<RecordedEpisode, RenderError> {
     let mut recorder = Recorder {
         inner: controller,
         inputs: Vec::new(),
         actions: Vec::new(),
         decisions: Vec::new(),
     };
-    let result = rollout::run_episode(env, &mut recorder, seed)?;
+    let result = rollout::run_episode_in(env, &mut recorder, seed, conditions)?;
     Ok(RecordedEpisode {
         result,
         inputs: recorder.inputs,
@@ -108,8 +128,9 @@ pub fn record_episode<N: Narrated + ?Sized>(
     })
 }
 
-/// Replays `episode` in `env`, calling `on_state(env, k, observation)` for the reset state
-/// (k = 0) and after every step k. Returns whether the replay ended in success.
+/// Replays `episode` in `env` under `conditions` (those it was recorded under), calling
+/// `on_state(env, k, observation)` for the reset state (k = 0) and after every step k, with
+/// the true observation. Returns whether the replay ended in success.
 ///
 /// # Errors
 /// [`RenderError::ReplayDiverged`] when a replayed policy input differs from the recorded
@@ -117,23 +138,53 @@ pub fn record_episode<N: Narrated + ?Sized>(
 pub fn replay_episode(
     env: &mut FetchEnv,
     episode: &RecordedEpisode,
+    conditions: &Conditions,
     mut on_state: impl FnMut(&mut FetchEnv, usize, &Observation) -> Result<(), RenderError>,
 ) -> Result<bool, RenderError> {
+    let seed = episode.result.seed;
+    let (mut sensor, mut knocker) = begin_replay(env, conditions, seed)?;
     let mut observation = env.reset_to(&episode.result.initial)?;
     let mut success = false;
     for (k, action) in episode.actions.iter().enumerate() {
-        if observation.policy_input() != episode.inputs[k] {
-            return Err(RenderError::ReplayDiverged {
-                seed: episode.result.seed,
-                step: k,
-            });
+        let seen = sensor.observe(&observation.observation, &observation.desired_goal);
+        if seen != episode.inputs[k] {
+            return Err(RenderError::ReplayDiverged { seed, step: k });
         }
         on_state(env, k, &observation)?;
         let action = env.task().from_policy_action(&action.map(f64::from));
-        let step = env.step(&action)?;
+        let mut step = env.step(&action)?;
+        let knocked = !step.truncated
+            && knocker
+                .as_mut()
+                .is_some_and(|kn| kn.after_step(env, &step.observation.achieved_goal));
+        if knocked {
+            step.observation = env.observe();
+            step.is_success = step.observation.goal_distance() < crate::env::DISTANCE_THRESHOLD;
+        }
         success = step.is_success && step.fault.is_none();
         observation = step.observation;
     }
     on_state(env, episode.actions.len(), &observation)?;
     Ok(success)
+}
+
+/// What [`Conditions`] set up before the recorded episode seeded `seed`: its dynamics and
+/// length in `env`, a sensor at the episode's calibration, and its knock.
+fn begin_replay(
+    env: &mut FetchEnv,
+    conditions: &Conditions,
+    seed: u64,
+) -> Result<(Sensor, Option<Knocker>), RenderError> {
+    let profile = &conditions.profile;
+    env.set_dynamics(&profile.draw_dynamics(seed))?;
+    let knocker = (conditions.perturbation == Perturbation::Knock)
+        .then(|| Knocker::new(KnockPlan::draw(seed)));
+    env.set_episode_steps(if knocker.is_some() {
+        KNOCK_EPISODE_STEPS
+    } else {
+        MAX_EPISODE_STEPS
+    });
+    let mut sensor = Sensor::new(profile, env.object().yaw_period());
+    sensor.begin_episode(seed);
+    Ok((sensor, knocker))
 }
