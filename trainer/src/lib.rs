@@ -14,6 +14,7 @@ pub mod optim;
 pub mod plot;
 pub mod progress;
 pub mod resume;
+pub mod robustness;
 pub mod run;
 pub mod stats;
 pub mod stopping;

@@ -165,6 +165,9 @@ enum Command {
         #[arg(last = true)]
         trainer_args: Vec<String>,
     },
+    /// Success of blobs and the expert under the condition profiles and knocks, on the same
+    /// seeds, and against sensor noise and latency; CSV, JSON, Markdown and SVG under --out.
+    Robustness(trainer::robustness::cli::RobustnessArgs),
     /// Run the hand-engineered expert and report its success rate.
     Expert {
         #[command(flatten)]
@@ -500,6 +503,7 @@ fn run(cli: Cli) -> Result<()> {
             no_yaw,
             render,
         } => expert_run(common, episodes, no_yaw, render),
+        Command::Robustness(args) => trainer::robustness::cli::robustness(args),
     }
 }
 
