@@ -24,9 +24,9 @@ pub struct RobustnessArgs {
     pub task: Task,
     #[arg(long, default_value = "cube")]
     pub object: Object,
-    /// Worker threads (results do not depend on it).
-    #[arg(long, default_value_t = 1)]
-    pub threads: usize,
+    /// Worker threads (default: all cores; results do not depend on it).
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
@@ -41,7 +41,10 @@ pub fn robustness(args: RobustnessArgs) -> Result<()> {
     let config = RobustnessConfig {
         episodes: args.episodes,
         seed: args.seed,
-        threads: args.threads.max(1),
+        threads: args
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1),
         ..RobustnessConfig::new(args.task, args.object, blobs)
     };
     let report = run(&config)?;
