@@ -113,7 +113,8 @@ fn render(args: &RenderArgs) -> Result<(), RenderError> {
     Ok(())
 }
 
-/// The title card's blob line: the file name, and the conditions unless they are ideal.
+/// The title card's blob line: the file name, and the conditions unless they are ideal
+/// (in characters the overlay's font has).
 fn title(blob: &std::path::Path, conditions: &crate::rollout::Conditions) -> String {
     let name = blob
         .file_name()
@@ -124,7 +125,7 @@ fn title(blob: &std::path::Path, conditions: &crate::rollout::Conditions) -> Str
         name
     } else {
         format!(
-            "{name} ({}, {})",
+            "{name} ({} / {})",
             conditions.profile.name,
             perturbation.name()
         )
