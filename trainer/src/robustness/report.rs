@@ -142,8 +142,8 @@ pub fn markdown(report: &Report) -> String {
         ),
         (
             "delay_steps",
-            "latency (observation this many 40 ms steps old, exact sensor)",
-            " steps",
+            "latency (columns: the observation this many 40 ms control steps old; exact sensor)",
+            "",
         ),
     ] {
         let rows: Vec<&SweepRow> = report.sweeps.iter().filter(|r| r.sweep == sweep).collect();
