@@ -216,3 +216,45 @@ fn reports_do_not_depend_on_the_thread_count_and_are_written() {
             .unwrap();
     assert_eq!(json["profiles"][1]["name"], "realistic");
 }
+
+/// The command: blobs labelled by their stems (prefixed by their directory when two share
+/// one) or `LABEL=PATH`, every file written.
+#[test]
+fn the_robustness_cli_labels_its_blobs_and_writes_its_files() {
+    let dir = tempfile::tempdir().unwrap();
+    for sub in ["nominal", "robust"] {
+        std::fs::create_dir(dir.path().join(sub)).unwrap();
+        std::fs::write(dir.path().join(sub).join("policy-int8.blob"), BLOB).unwrap();
+    }
+    let out = dir.path().join("report");
+    let path = |s: &str| dir.path().join(s).join("policy-int8.blob");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .arg("robustness")
+        .arg("--blob")
+        .arg(path("nominal"))
+        .arg("--blob")
+        .arg(path("robust"))
+        .arg("--blob")
+        .arg(format!("mine={}", path("robust").display()))
+        .args(["--episodes", "1", "--seed", "4", "--threads", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("robustness.md")).unwrap();
+    for label in ["nominal/policy-int8", "robust/policy-int8", "mine"] {
+        assert!(
+            md.contains(&format!("| {label}, on-completion |")),
+            "{label}: {md}"
+        );
+    }
+    for f in [
+        "robustness.csv",
+        "sweeps.csv",
+        "robustness.json",
+        "noise.svg",
+        "latency.svg",
+    ] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+}

@@ -140,3 +140,24 @@ fn names_round_trip_and_unknown_names_are_refused() {
     assert!(Profile::ideal().is_ideal());
     assert!(!Profile::realistic().is_ideal());
 }
+
+#[test]
+fn sweep_profiles_change_only_what_they_name() {
+    let base = Profile::realistic();
+    let noisy = base.with_noise_scale(2.0);
+    assert_eq!(noisy.sensor, Profile::harsh().sensor);
+    assert_eq!((noisy.delay_steps, noisy.dynamics), (1, base.dynamics));
+    assert_eq!(noisy.name, "realistic+noise2x");
+    assert_eq!(base.with_noise_scale(1.0), base, "unchanged keeps its name");
+    assert!(Profile::ideal().with_noise_scale(0.0).is_ideal());
+    let late = Profile::ideal().with_delay(3);
+    assert_eq!((late.name.as_str(), late.delay_steps), ("ideal+delay3", 3));
+    assert!(late.sensor.is_exact() && !late.is_ideal());
+    let truth = Profile::harsh().true_state();
+    assert!(truth.sensor.is_exact() && truth.delay_steps == 0);
+    assert_eq!(truth.dynamics, Profile::harsh().dynamics, "the same world");
+    assert!(truth.same_conditions(&Profile {
+        name: "other".into(),
+        ..truth.clone()
+    }));
+}
