@@ -8,7 +8,9 @@ use policy_core::arch::{Behaviour, Head};
 use policy_core::{Policy, PolicyState};
 
 use crate::conditions::{KNOCK_EPISODE_STEPS, KnockPlan, Knocker, Perturbation, Profile, Sensor};
-use crate::env::{FetchEnv, InitialConditions, MAX_EPISODE_STEPS, RewardKind, Step, Task};
+use crate::env::{
+    FetchEnv, InitialConditions, MAX_EPISODE_STEPS, Observation, RewardKind, Step, Task,
+};
 use crate::error::SimError;
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 use crate::scene::Scene;
@@ -211,7 +213,11 @@ impl Conditions {
 
     /// Prepares `env` for the episode seeded `seed`: its dynamics, its length, the
     /// sensor's calibration, and the knock (if any) to come.
-    fn begin(&mut self, env: &mut FetchEnv, seed: u64) -> Result<Option<Knocker>, SimError> {
+    pub(crate) fn begin(
+        &mut self,
+        env: &mut FetchEnv,
+        seed: u64,
+    ) -> Result<Option<Knocker>, SimError> {
         env.set_dynamics(&self.profile.draw_dynamics(seed))?;
         let knocker =
             (self.perturbation == Perturbation::Knock).then(|| Knocker::new(KnockPlan::draw(seed)));
@@ -222,6 +228,25 @@ impl Conditions {
         });
         self.sensor.begin_episode(seed);
         Ok(knocker)
+    }
+
+    /// What the sensors report of `observation` at this step.
+    pub(crate) fn sense(&mut self, observation: &Observation) -> [f32; POLICY_INPUT_LEN] {
+        self.sensor
+            .observe(&observation.observation, &observation.desired_goal)
+    }
+}
+
+/// Lets a due knock happen after `step` (not on the truncating one) and makes `step`
+/// report the state it left.
+pub(crate) fn knock_after(env: &mut FetchEnv, knocker: &mut Option<Knocker>, step: &mut Step) {
+    let knocked = !step.truncated
+        && knocker
+            .as_mut()
+            .is_some_and(|k| k.after_step(env, &step.observation.achieved_goal));
+    if knocked {
+        step.observation = env.observe();
+        step.is_success = step.observation.goal_distance() < crate::env::DISTANCE_THRESHOLD;
     }
 }
 
@@ -324,21 +349,12 @@ pub fn drive_episode_in<A: Agent + ?Sized>(
     let mut first_success_step = None;
     loop {
         let truth = observation.policy_input();
-        let input = conditions
-            .sensor
-            .observe(&observation.observation, &observation.desired_goal);
+        let input = conditions.sense(&observation);
         let action = agent.act_seeing(&input, &truth)?;
         let action = env.task().from_policy_action(&action.map(f64::from));
         let timer = std::time::Instant::now();
         let mut step = env.step(&action)?;
-        let knocked = !step.truncated
-            && knocker
-                .as_mut()
-                .is_some_and(|k| k.after_step(env, &step.observation.achieved_goal));
-        if knocked {
-            step.observation = env.observe();
-            step.is_success = step.observation.goal_distance() < crate::env::DISTANCE_THRESHOLD;
-        }
+        knock_after(env, &mut knocker, &mut step);
         env_time_s += timer.elapsed().as_secs_f64();
         if step.is_success && first_success_step.is_none() {
             first_success_step = Some(env.steps());

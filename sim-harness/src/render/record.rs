@@ -9,8 +9,7 @@
 //! sensor (whose draws are seeded by the episode seed, so it reports the same inputs
 //! again) and the knock.
 
-use crate::conditions::{KNOCK_EPISODE_STEPS, KnockPlan, Knocker, Perturbation, Sensor};
-use crate::env::{FetchEnv, MAX_EPISODE_STEPS, Observation};
+use crate::env::{FetchEnv, Observation};
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 use crate::rollout::{self, Conditions, Controller, EpisodeResult, PolicyController};
 
@@ -142,49 +141,22 @@ pub fn replay_episode(
     mut on_state: impl FnMut(&mut FetchEnv, usize, &Observation) -> Result<(), RenderError>,
 ) -> Result<bool, RenderError> {
     let seed = episode.result.seed;
-    let (mut sensor, mut knocker) = begin_replay(env, conditions, seed)?;
+    let mut conditions = conditions.clone();
+    let mut knocker = conditions.begin(env, seed)?;
     let mut observation = env.reset_to(&episode.result.initial)?;
     let mut success = false;
     for (k, action) in episode.actions.iter().enumerate() {
-        let seen = sensor.observe(&observation.observation, &observation.desired_goal);
+        let seen = conditions.sense(&observation);
         if seen != episode.inputs[k] {
             return Err(RenderError::ReplayDiverged { seed, step: k });
         }
         on_state(env, k, &observation)?;
         let action = env.task().from_policy_action(&action.map(f64::from));
         let mut step = env.step(&action)?;
-        let knocked = !step.truncated
-            && knocker
-                .as_mut()
-                .is_some_and(|kn| kn.after_step(env, &step.observation.achieved_goal));
-        if knocked {
-            step.observation = env.observe();
-            step.is_success = step.observation.goal_distance() < crate::env::DISTANCE_THRESHOLD;
-        }
+        crate::rollout::knock_after(env, &mut knocker, &mut step);
         success = step.is_success && step.fault.is_none();
         observation = step.observation;
     }
     on_state(env, episode.actions.len(), &observation)?;
     Ok(success)
-}
-
-/// What [`Conditions`] set up before the recorded episode seeded `seed`: its dynamics and
-/// length in `env`, a sensor at the episode's calibration, and its knock.
-fn begin_replay(
-    env: &mut FetchEnv,
-    conditions: &Conditions,
-    seed: u64,
-) -> Result<(Sensor, Option<Knocker>), RenderError> {
-    let profile = &conditions.profile;
-    env.set_dynamics(&profile.draw_dynamics(seed))?;
-    let knocker = (conditions.perturbation == Perturbation::Knock)
-        .then(|| Knocker::new(KnockPlan::draw(seed)));
-    env.set_episode_steps(if knocker.is_some() {
-        KNOCK_EPISODE_STEPS
-    } else {
-        MAX_EPISODE_STEPS
-    });
-    let mut sensor = Sensor::new(profile, env.object().yaw_period());
-    sensor.begin_episode(seed);
-    Ok((sensor, knocker))
 }
