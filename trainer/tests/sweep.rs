@@ -10,9 +10,11 @@ use std::process::Command;
 
 /// Options of every tiny run: a few episodes per stage, a short choreographer, small
 /// evaluations, checkpoints inside the choreographer.
-const TINY: [&str; 12] = [
+const TINY: [&str; 14] = [
     "--stage-budget",
     "6",
+    "--pipeline-budget",
+    "4",
     "--choreographer-budget",
     "8",
     "--eval-every",
@@ -98,6 +100,7 @@ fn a_sweep_writes_one_row_per_seed_and_survives_a_failing_seed() {
             "approach",
             "grasp",
             "retract",
+            "pipeline",
             "end_to_end",
             "choreographer",
         ]
@@ -110,6 +113,7 @@ fn a_sweep_writes_one_row_per_seed_and_survives_a_failing_seed() {
         .sum();
         assert_eq!(total, stages);
         assert_eq!(row["episodes_choreographer"], "8");
+        assert_eq!(row["episodes_pipeline"], "4");
         for key in ["f32_success", "int8_success", "heads_expert_success"] {
             let x: f64 = row[key].parse().expect("a rate");
             assert!((0.0..=1.0).contains(&x), "{key} = {x}");
