@@ -291,8 +291,11 @@ fn compare_run(
     (eval_every, periodic_eval_episodes, eval_episodes): (usize, usize, usize),
     run_dir: PathBuf,
 ) -> Result<()> {
+    // The paper's strategies as it describes them: no pipeline stage after the heads
+    // (the product's addition; `trainer all` has it).
     let bc = BcConfig {
         stage_budget,
+        pipeline_budget: 0,
         ..BcConfig::default()
     };
     let config = trainer::compare::CompareConfig {
