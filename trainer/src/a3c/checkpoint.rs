@@ -33,9 +33,7 @@ pub struct ChoreoProgress {
     pub log: Vec<ChoreoLog>,
     pub recent: Vec<bool>,
     pub evaluations: Vec<(usize, f64)>,
-    pub best_success: Option<f64>,
     /// The evaluation of the arbiter kept in `best` (what ships without a later one).
-    #[serde(default)]
     pub best_evidence: Option<crate::stopping::Verdict>,
     /// Each worker's generator after its last finished episode.
     pub rngs: Vec<ChaCha8Rng>,
@@ -74,7 +72,6 @@ impl State {
                 log: Vec::new(),
                 recent: Vec::new(),
                 evaluations: Vec::new(),
-                best_success: None,
                 best_evidence: None,
                 updates_per_worker: vec![0; rngs.len()],
                 rngs,
@@ -103,7 +100,7 @@ impl State {
         for (rng, saved) in rngs.iter_mut().zip(&progress.rngs) {
             *rng = saved.clone();
         }
-        let best = match progress.best_success {
+        let best = match progress.best_evidence {
             Some(_) => Some(
                 (0..model.part_vars(Part::Arbiter).len())
                     .map(|i| resume::tensor(tensors, &names::choreo_best(i)).cloned())

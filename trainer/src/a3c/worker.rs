@@ -173,7 +173,6 @@ fn periodic(
                 .iter()
                 .map(|v| v.as_tensor().copy())
                 .collect::<candle_core::Result<Vec<_>>>()?;
-            progress.record.best_success = Some(success);
             progress.record.best_evidence = Some(verdict);
             progress.best = Some(copies);
         }
