@@ -142,11 +142,7 @@ fn rendering_does_not_change_the_rollout() {
     .expect("episodes");
 
     let dir = tempfile::tempdir().expect("tempdir");
-    let options = RenderOptions {
-        width: 64,
-        height: 48,
-        title: String::new(),
-    };
+    let options = tiny_options();
     let mut controller = Sequenced::new(policy, Sequencing::Arbiter);
     let out = dir.path().join("r.gif");
     let report = render_episodes(
@@ -286,11 +282,7 @@ fn rendering_under_conditions_does_not_change_the_rollout() {
     )
     .expect("episodes");
     let dir = tempfile::tempdir().expect("tempdir");
-    let options = RenderOptions {
-        width: 64,
-        height: 48,
-        title: String::new(),
-    };
+    let options = tiny_options();
     let mut controller = Sequenced::new(policy, Sequencing::Arbiter);
     let out = dir.path().join("r.gif");
     let report = sim_harness::render::render_episodes_in(
@@ -307,4 +299,13 @@ fn rendering_under_conditions_does_not_change_the_rollout() {
     assert_eq!(results, batch);
     assert!(report.episodes.iter().all(|e| e.actions.len() == 100));
     assert_eq!(report.frames, 2 * frames_per_episode(100));
+}
+
+/// The smallest frames the replay checks need.
+fn tiny_options() -> RenderOptions {
+    RenderOptions {
+        width: 64,
+        height: 48,
+        title: String::new(),
+    }
 }
