@@ -234,6 +234,15 @@ impl BcTrainer {
         Ok(())
     }
 
+    /// Adam as every behaviour-cloning stage uses it.
+    fn adam_params(&self) -> ParamsAdamW {
+        ParamsAdamW {
+            lr: self.config.learning_rate,
+            weight_decay: 0.0,
+            ..ParamsAdamW::default()
+        }
+    }
+
     /// The optimiser and progress of `head`'s stage: fresh, or the stage a restored
     /// checkpoint was taken in.
     fn begin_stage(&mut self, head: Head) -> Result<Stage> {
@@ -242,12 +251,7 @@ impl BcTrainer {
         if !frozen {
             vars.extend(self.model.part_vars(Part::Features));
         }
-        let params = ParamsAdamW {
-            lr: self.config.learning_rate,
-            weight_decay: 0.0,
-            ..ParamsAdamW::default()
-        };
-        let mut opt = ResumableAdamW::new(vars, params)?;
+        let mut opt = ResumableAdamW::new(vars, self.adam_params())?;
         let (start, recent) = match self.pending.take() {
             None => (self.episodes_used, Vec::new()),
             Some(p) if p.cursor.head == head.name() => {

@@ -5,7 +5,6 @@
 //! deterministic evaluation whose lower confidence bound clears the threshold
 //! ([`super::BcConfig::heads_rule`]).
 
-use candle_nn::ParamsAdamW;
 use policy_core::arch::{Head, Part};
 
 use super::update::Update;
@@ -38,11 +37,7 @@ impl BcTrainer {
             return Ok(());
         }
         let heads = self.strategy.stages();
-        let params = ParamsAdamW {
-            lr: self.config.learning_rate,
-            weight_decay: 0.0,
-            ..ParamsAdamW::default()
-        };
+        let params = self.adam_params();
         let mut opts = heads
             .iter()
             .map(|h| ResumableAdamW::new(self.model.part_vars(Part::Head(*h)), params.clone()))
