@@ -78,6 +78,20 @@ impl Evaluation<'_> {
     /// # Errors
     /// [`TrainError::Blob`] when policy-core refuses the blob, or a simulator error.
     pub fn results(&self, blob: &[u8]) -> Result<Vec<EpisodeResult>> {
+        self.results_until(blob, None)
+    }
+
+    /// [`Evaluation::results`], given up once more than `max_failures` episodes have
+    /// failed (`None`: never): the episodes up to and including the one that exceeded it
+    /// ([`rollout::run_episodes_until_failures`]).
+    ///
+    /// # Errors
+    /// As [`Evaluation::results`].
+    pub fn results_until(
+        &self,
+        blob: &[u8],
+        max_failures: Option<usize>,
+    ) -> Result<Vec<EpisodeResult>> {
         let policy = Policy::from_blob(blob).map_err(|e| TrainError::Blob {
             what: "the evaluated policy".into(),
             problem: format!("{e:?}"),
@@ -99,14 +113,20 @@ impl Evaluation<'_> {
             Perturbation::None,
             self.scene.object(),
         );
-        Ok(rollout::run_episodes_in(
-            self.scene,
-            self.task,
-            &seeds,
-            self.threads,
-            || PolicyController::new(policy, sequencing),
-            &conditions,
-        )?)
+        let make = || PolicyController::new(policy, sequencing);
+        let (scene, task, threads) = (self.scene, self.task, self.threads);
+        Ok(match max_failures {
+            None => rollout::run_episodes_in(scene, task, &seeds, threads, make, &conditions)?,
+            Some(max) => rollout::run_episodes_until_failures(
+                scene,
+                task,
+                &seeds,
+                threads,
+                make,
+                &conditions,
+                max,
+            )?,
+        })
     }
 
     /// Runs `blob` on the evaluation's episodes and summarises them.

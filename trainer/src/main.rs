@@ -83,6 +83,16 @@ struct Train {
     /// sparse ones].
     #[arg(long)]
     choreographer_budget: Option<usize>,
+    /// Training episodes of the whole run, every stage counted: the choreographer's budget
+    /// is cut to what behaviour cloning left [default: none for dense rewards, 3000 for
+    /// sparse ones].
+    #[arg(long)]
+    run_budget: Option<usize>,
+    /// The choreographer's learning rate falls linearly to this fraction of its start at
+    /// the end of its budget; 1 keeps it constant [default: 1 for dense rewards, 0.1 for
+    /// sparse ones].
+    #[arg(long)]
+    final_lr_fraction: Option<f64>,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     #[arg(long, default_value_t = 100)]
     eval_every: usize,
@@ -224,6 +234,10 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
     let a3c = A3cConfig {
         gamma: train.gamma.unwrap_or(defaults.gamma),
         budget: train.choreographer_budget.unwrap_or(defaults.budget),
+        run_budget: train.run_budget.or(defaults.run_budget),
+        final_lr_fraction: train
+            .final_lr_fraction
+            .unwrap_or(defaults.final_lr_fraction),
         self_imitation: train.self_imitation.unwrap_or(defaults.self_imitation),
         schedule: train.schedule,
         persistence: train.persistence.unwrap_or(defaults.persistence),

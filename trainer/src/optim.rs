@@ -58,6 +58,11 @@ impl ResumableAdamW {
         })
     }
 
+    /// Sets the learning rate of the following steps (a schedule's current value).
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        self.params.lr = lr;
+    }
+
     /// One AdamW step on the parameters `grads` has gradients for.
     ///
     /// # Errors

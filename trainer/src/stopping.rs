@@ -265,8 +265,8 @@ impl StoppingRule {
     }
 
     /// The most failures an evaluation of `episodes` may have and still stop the rule;
-    /// `None` when even a clean one is too small. An evaluation run in chunks can give up
-    /// as soon as its failures pass this (the bound only falls with more failures).
+    /// `None` when even a clean one is too small. An evaluation can give up as soon as
+    /// its failures pass this (the bound only falls with more failures).
     ///
     /// # Errors
     /// [`StoppingError::Unreachable`] for a threshold too close to 1.

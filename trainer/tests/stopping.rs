@@ -158,7 +158,7 @@ fn the_bound_overstates_the_rate_no_more_often_than_promised() {
 }
 
 #[test]
-fn an_evaluation_in_chunks_may_give_up_once_its_failures_pass_what_the_rule_allows() {
+fn an_evaluation_may_give_up_once_its_failures_pass_what_the_rule_allows() {
     let rule = StoppingRule::new(0.99, 0.95).expect("valid rule");
     // 299 clean episodes support 99 %; one failure needs 473 episodes, five need 1049.
     assert_eq!(rule.allowed_failures(100), Ok(None));

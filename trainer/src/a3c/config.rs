@@ -46,11 +46,20 @@ pub struct A3cConfig {
     pub gamma: f64,
     pub gae_lambda: f64,
     pub learning_rate: f64,
+    /// The learning rate falls linearly from `learning_rate` to this fraction of it at
+    /// the end of the budget (1: constant), so late updates refine the greedy policy
+    /// instead of swinging it. Configurations written before it existed read as 1.
+    #[serde(default = "constant_lr")]
+    pub final_lr_fraction: f64,
     pub entropy_coef: f64,
     pub value_coef: f64,
     pub grad_clip: f64,
     /// Episode budget of the choreographer stage.
     pub budget: usize,
+    /// Training episodes of the whole run, every stage counted (`None`: no such cap): the
+    /// choreographer's budget is cut to what the behaviour-cloning stages left.
+    #[serde(default)]
+    pub run_budget: Option<usize>,
     /// Stop when the last `stop_evaluations` periodic deterministic evaluations all reach
     /// `threshold` (or, when periodic evaluation is off, when the training success over the
     /// last `window` episodes does).
@@ -88,16 +97,22 @@ pub struct A3cConfig {
     pub self_imitation_buffer: usize,
 }
 
+fn constant_lr() -> f64 {
+    1.0
+}
+
 impl Default for A3cConfig {
     fn default() -> Self {
         A3cConfig {
             gamma: 0.5,
             gae_lambda: 0.95,
             learning_rate: 3e-3,
+            final_lr_fraction: 1.0,
             entropy_coef: 0.01,
             value_coef: 0.25,
             grad_clip: 1.0,
             budget: 1500,
+            run_budget: None,
             window: 100,
             threshold: 0.99,
             stop_evaluations: 2,
@@ -122,6 +137,25 @@ impl A3cConfig {
     pub fn persistence_at(&self, index: usize) -> f64 {
         let half = (self.budget / 2).max(1) as f64;
         self.persistence * (1.0 - index as f64 / half).max(0.0)
+    }
+
+    /// The learning rate of choreographer episode `index`'s updates (see
+    /// [`A3cConfig::final_lr_fraction`]).
+    pub fn learning_rate_at(&self, index: usize) -> f64 {
+        let progress = (index as f64 / self.budget.max(1) as f64).min(1.0);
+        self.learning_rate * (1.0 - (1.0 - self.final_lr_fraction) * progress)
+    }
+
+    /// This configuration with its budget cut to what a run that has used `used`
+    /// training episodes has left of [`A3cConfig::run_budget`].
+    pub fn within_run_budget(&self, used: usize) -> A3cConfig {
+        let budget = self.run_budget.map_or(self.budget, |total| {
+            self.budget.min(total.saturating_sub(used))
+        });
+        A3cConfig {
+            budget,
+            ..self.clone()
+        }
     }
 
     /// The stopping rule without periodic evaluations: the (sampled) training success over
@@ -171,8 +205,8 @@ impl A3cConfig {
     /// γ = 0.99 (the reward must reach back across the episode), no normalisation, a lower
     /// learning rate, a smaller entropy bonus (the deployed arbiter takes the most likely
     /// behaviour, so the sampled one must not stay undecided), persistent exploration early
-    /// on, self-imitation of the arbiter's own successes, and a budget that keeps the run
-    /// within 3,000 episodes.
+    /// on, self-imitation of the arbiter's own successes, a learning rate falling to a
+    /// tenth by the end of the budget, and a run budget of 3,000 episodes.
     pub fn for_reward(reward: Reward) -> A3cConfig {
         match reward {
             Reward::Dense => A3cConfig::default(),
@@ -184,9 +218,46 @@ impl A3cConfig {
                 entropy_coef: 0.001,
                 persistence: 0.75,
                 self_imitation: 1.0,
+                final_lr_fraction: 0.1,
                 budget: 2800,
+                run_budget: Some(3000),
                 ..A3cConfig::default()
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_learning_rate_falls_linearly_to_its_final_fraction() {
+        let config = A3cConfig {
+            learning_rate: 1e-3,
+            final_lr_fraction: 0.1,
+            budget: 1000,
+            ..A3cConfig::default()
+        };
+        assert!((config.learning_rate_at(0) - 1e-3).abs() < 1e-15);
+        assert!((config.learning_rate_at(500) - 5.5e-4).abs() < 1e-15);
+        assert!((config.learning_rate_at(1000) - 1e-4).abs() < 1e-15);
+        assert!((config.learning_rate_at(5000) - 1e-4).abs() < 1e-15);
+        let constant = A3cConfig::default();
+        assert_eq!(
+            constant.learning_rate_at(0),
+            constant.learning_rate_at(1400)
+        );
+    }
+
+    #[test]
+    fn a_run_budget_cuts_the_choreographers_budget_to_what_is_left() {
+        let sparse = A3cConfig::for_reward(Reward::Sparse);
+        assert_eq!(sparse.run_budget, Some(3000));
+        assert_eq!(sparse.within_run_budget(150).budget, 2800);
+        assert_eq!(sparse.within_run_budget(317).budget, 2683);
+        assert_eq!(sparse.within_run_budget(3500).budget, 0);
+        let dense = A3cConfig::default();
+        assert_eq!(dense.within_run_budget(900).budget, dense.budget);
     }
 }

@@ -69,12 +69,13 @@ pub(super) fn worker_loop(
             &mut rng,
         )?;
         shared.progress.lock()?.record.env_time_s += t_env;
-        let loss = update(shared, config, &traj)?;
+        let lr = config.learning_rate_at(index);
+        let loss = update(shared, config, &traj, lr)?;
         if config.self_imitation > 0.0 {
             let replay = remember_success(shared, config, &traj, &mut rng)?;
             if let Some(replay) = replay {
                 let grads = loss::self_imitation_grads(shared.model, config, &replay)?;
-                apply(shared, &grads)?;
+                apply(shared, &grads, lr)?;
             }
         }
         let episode = setup.first_episode + index + 1;
@@ -195,24 +196,25 @@ fn periodic(
     Ok(())
 }
 
-/// Applies `grads` through the shared optimiser, unless a stop has been decided: then the
-/// weights are the evaluated ones and late updates from episodes in flight are dropped.
-/// Returns whether the step was applied.
-fn apply(shared: &Shared, grads: &GradStore) -> Result<bool> {
+/// Applies `grads` through the shared optimiser at learning rate `lr`, unless a stop has
+/// been decided: then the weights are the evaluated ones and late updates from episodes in
+/// flight are dropped. Returns whether the step was applied.
+fn apply(shared: &Shared, grads: &GradStore, lr: f64) -> Result<bool> {
     let mut optimiser = shared.optimiser.lock()?;
     if shared.stop.load(Ordering::SeqCst) {
         return Ok(false);
     }
+    optimiser.set_learning_rate(lr);
     optimiser.step(grads)?;
     Ok(true)
 }
 
 /// Advantages and returns come from one pass without gradients over the whole episode
 /// (GAE, normalised advantages); then the episode is replayed in segments of `segment`
-/// decisions, each one clipped Adam step through the LSTM from the previous segment's
-/// (detached) state: n-step A3C with truncated backpropagation through time. Returns the
-/// summed loss of the applied segments.
-fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32> {
+/// decisions, each one clipped Adam step (at `lr`) through the LSTM from the previous
+/// segment's (detached) state: n-step A3C with truncated backpropagation through time.
+/// Returns the summed loss of the applied segments.
+fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory, lr: f64) -> Result<f32> {
     let model = shared.model;
     let n = traj.choices.len();
     let targets = Targets::new(model, config, traj)?;
@@ -222,7 +224,7 @@ fn update(shared: &Shared, config: &A3cConfig, traj: &Trajectory) -> Result<f32>
     while start < n {
         let end = (start + config.segment).min(n);
         let step = loss::segment_step(model, config, traj, &targets, (start, end), &h, &c)?;
-        if !apply(shared, &step.grads)? {
+        if !apply(shared, &step.grads, lr)? {
             return Ok(total);
         }
         total += step.loss;

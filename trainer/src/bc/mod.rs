@@ -40,7 +40,7 @@ use crate::resume::Tensors;
 use crate::stopping::Verdict;
 use checkpoint::PendingStage;
 use episode::Dagger;
-use update::{Datasets, Update, normaliser};
+use update::{Datasets, FeatureCache, Update, normaliser};
 
 /// One logged training episode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -98,6 +98,8 @@ pub struct BcTrainer {
     rng: ChaCha8Rng,
     seed: u64,
     data: Datasets,
+    /// The frozen extractor's features of `data`'s inputs.
+    features: FeatureCache,
     /// Training episodes used so far (every stage, warm-up included).
     pub episodes_used: usize,
     /// Seconds spent inside the simulator.
@@ -152,6 +154,7 @@ impl BcTrainer {
             rng,
             seed,
             data: Datasets::default(),
+            features: FeatureCache::default(),
             episodes_used: 0,
             env_time_s: 0.0,
             log: Vec::new(),
@@ -339,7 +342,7 @@ impl BcTrainer {
             frozen: stage.frozen,
         };
         let data = &self.data.per_head[stage.head.index()];
-        let loss = update.run(data, &mut self.rng, &mut stage.opt)?;
+        let loss = update.run(data, &mut self.features, &mut self.rng, &mut stage.opt)?;
         stage.recent.push(success);
         let window = &stage.recent[stage.recent.len().saturating_sub(self.config.window)..];
         let rolling = window.iter().filter(|s| **s).count() as f64 / window.len() as f64;

@@ -97,7 +97,8 @@ impl BcTrainer {
                 head,
                 frozen: true,
             };
-            loss += update.run(&self.data.per_head[head.index()], &mut self.rng, opt)?;
+            let data = &self.data.per_head[head.index()];
+            loss += update.run(data, &mut self.features, &mut self.rng, opt)?;
         }
         recent.push(success);
         let window = &recent[recent

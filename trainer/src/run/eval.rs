@@ -17,9 +17,6 @@ use crate::expert::Expert;
 use crate::model::{Model, OBS_CLIP};
 use crate::stopping::{StoppingRule, Verdict};
 
-/// Episodes per chunk of a stopping rule's evaluation.
-const EVIDENCE_CHUNK: usize = 100;
-
 /// The blob metadata of a model of `kind` trained by `config`.
 pub fn meta(config: &RunConfig, kind: ModelKind) -> Meta {
     let mut meta = Meta::untrained(config.task.name(), config.object.name(), OBS_CLIP);
@@ -58,19 +55,21 @@ impl Evaluator<'_> {
     /// # Errors
     /// An invalid blob or a simulator error.
     pub fn run(&self, blob: &[u8], sequencing: Sequencing, episodes: usize) -> Result<EvalReport> {
-        self.run_at(blob, sequencing, episodes, 0)
+        self.run_at(blob, sequencing, episodes, 0, None)
     }
 
-    /// Evaluates `blob` on `episodes` evaluation seeds from the `offset`-th, timed.
+    /// Evaluates `blob` on `episodes` evaluation seeds from the `offset`-th, timed, given
+    /// up once more than `max_failures` have failed (`None`: never).
     fn run_at(
         &self,
         blob: &[u8],
         sequencing: Sequencing,
         episodes: usize,
         offset: usize,
+        max_failures: Option<usize>,
     ) -> Result<EvalReport> {
         let t = Instant::now();
-        let report = Evaluation {
+        let evaluation = Evaluation {
             scene: self.scene,
             task: self.config.task,
             sequencing,
@@ -79,8 +78,8 @@ impl Evaluator<'_> {
             offset,
             threads: self.config.threads,
             profile: self.config.train_profile.clone(),
-        }
-        .report(blob)?;
+        };
+        let report = EvalReport::from_results(&evaluation.results_until(blob, max_failures)?);
         self.clock
             .add_eval_time(t.elapsed().as_secs_f64(), report.env_time_s);
         Ok(report)
@@ -88,8 +87,9 @@ impl Evaluator<'_> {
 
     /// A stopping rule's evidence on `blob`: up to `episodes` deterministic episodes from
     /// evaluation episode [`RunConfig::evidence_offset`] on (independent of the final
-    /// evaluation's), run in chunks of 100 and given up once their failures show the rule
-    /// cannot stop (the verdict is then the full evaluation's, on fewer episodes).
+    /// evaluation's), given up at the failure that shows the rule cannot stop (the verdict
+    /// is then the full evaluation's, on the episodes up to that failure; a rule that no
+    /// evaluation of `episodes` can pass gives up at the first failure).
     ///
     /// # Errors
     /// As [`Evaluator::run`], or a rule whose threshold no evaluation supports.
@@ -100,19 +100,10 @@ impl Evaluator<'_> {
         rule: &StoppingRule,
         episodes: usize,
     ) -> Result<Verdict> {
-        let allowed = rule.allowed_failures(episodes)?;
-        let (mut done, mut failures) = (0, 0);
-        while done < episodes {
-            let chunk = EVIDENCE_CHUNK.min(episodes - done);
-            let offset = self.config.evidence_offset + done;
-            let report = self.run_at(blob, sequencing, chunk, offset)?;
-            failures += report.episodes - report.successes();
-            done += chunk;
-            if allowed.is_none_or(|a| failures > a) {
-                break;
-            }
-        }
-        Ok(rule.judge(done - failures, done)?)
+        let allowed = rule.allowed_failures(episodes)?.unwrap_or(0);
+        let offset = self.config.evidence_offset;
+        let report = self.run_at(blob, sequencing, episodes, offset, Some(allowed))?;
+        Ok(rule.judge(report.successes(), report.episodes)?)
     }
 
     /// The periodic success of `model` as a behaviour-cloning stage leaves it.
@@ -143,7 +134,7 @@ impl Evaluator<'_> {
             StopRule::LowerBound => self.evidence(&blob, Sequencing::Arbiter, &rule, episodes),
             StopRule::Consecutive => {
                 let offset = self.config.evidence_offset;
-                let report = self.run_at(&blob, Sequencing::Arbiter, episodes, offset)?;
+                let report = self.run_at(&blob, Sequencing::Arbiter, episodes, offset, None)?;
                 Ok(rule.judge(report.successes(), report.episodes)?)
             }
         }

@@ -125,7 +125,7 @@ pub fn choreographer(
     eval: &Evaluator,
 ) -> Result<ChoreoResult> {
     let (config, clock) = (eval.config, eval.clock);
-    let mut a3c_config = config.a3c.clone();
+    let mut a3c_config = config.a3c.within_run_budget(bc.episodes_used);
     a3c_config.reward = config.reward;
     let bc_progress = bc.progress(None);
     let bc_tensors = bc.dataset_tensors()?;
