@@ -88,8 +88,8 @@ impl Evaluator<'_> {
     /// A stopping rule's evidence on `blob`: up to `episodes` deterministic episodes from
     /// evaluation episode [`RunConfig::evidence_offset`] on (independent of the final
     /// evaluation's), given up at the failure that shows the rule cannot stop (the verdict
-    /// is then the full evaluation's, on the episodes up to that failure; a rule that no
-    /// evaluation of `episodes` can pass gives up at the first failure).
+    /// is then the full evaluation's, on the episodes up to that failure). Against a rule
+    /// that no evaluation of `episodes` can pass it runs in full, as a measurement.
     ///
     /// # Errors
     /// As [`Evaluator::run`], or a rule whose threshold no evaluation supports.
@@ -100,9 +100,9 @@ impl Evaluator<'_> {
         rule: &StoppingRule,
         episodes: usize,
     ) -> Result<Verdict> {
-        let allowed = rule.allowed_failures(episodes)?.unwrap_or(0);
+        let allowed = rule.allowed_failures(episodes)?;
         let offset = self.config.evidence_offset;
-        let report = self.run_at(blob, sequencing, episodes, offset, Some(allowed))?;
+        let report = self.run_at(blob, sequencing, episodes, offset, allowed)?;
         Ok(rule.judge(report.successes(), report.episodes)?)
     }
 
