@@ -89,8 +89,7 @@ struct Train {
     #[arg(long)]
     run_budget: Option<usize>,
     /// The choreographer's learning rate falls linearly to this fraction of its start at
-    /// the end of its budget; 1 keeps it constant [default: 1 for dense rewards, 0.1 for
-    /// sparse ones].
+    /// the end of its budget; 1 keeps it constant [default: 1].
     #[arg(long)]
     final_lr_fraction: Option<f64>,
     /// Periodic deterministic evaluation every this many training episodes (0: off).

@@ -205,8 +205,8 @@ impl A3cConfig {
     /// γ = 0.99 (the reward must reach back across the episode), no normalisation, a lower
     /// learning rate, a smaller entropy bonus (the deployed arbiter takes the most likely
     /// behaviour, so the sampled one must not stay undecided), persistent exploration early
-    /// on, self-imitation of the arbiter's own successes, a learning rate falling to a
-    /// tenth by the end of the budget, and a run budget of 3,000 episodes.
+    /// on, self-imitation of the arbiter's own successes, and a run budget of 3,000
+    /// episodes.
     pub fn for_reward(reward: Reward) -> A3cConfig {
         match reward {
             Reward::Dense => A3cConfig::default(),
@@ -218,7 +218,6 @@ impl A3cConfig {
                 entropy_coef: 0.001,
                 persistence: 0.75,
                 self_imitation: 1.0,
-                final_lr_fraction: 0.1,
                 budget: 2800,
                 run_budget: Some(3000),
                 ..A3cConfig::default()

@@ -22,33 +22,55 @@ pub(super) struct Datasets {
 
 /// The frozen feature extractor's output for each stored input of each head, computed
 /// once per input instead of once per minibatch draw (with the features frozen, the
-/// extractor's forward pass is nearly all of a head's gradient step). Each input is
-/// passed through alone, so its cached features do not depend on when they were computed:
-/// a resumed run caches the same numbers. Only valid while the extractor does not change:
-/// a gradient step that trains it empties the cache.
+/// extractor's forward pass is nearly all of a head's gradient step). candle's CPU matrix
+/// product gives each row the same bits in any batch of at least [`SAME_BITS_ROWS`] rows
+/// (one or two rows take another path), so inputs are passed through in such batches: a
+/// cached row is bit for bit the row a minibatch would have computed, training is the
+/// same as without the cache, and a resumed run caches the same numbers (tested). Only
+/// valid while the extractor does not change: a gradient step that trains it empties the
+/// cache.
 #[derive(Default)]
 pub(super) struct FeatureCache {
     per_head: [Vec<[f32; FEATURE_DIM]>; Head::COUNT],
 }
 
+/// The smallest batch whose rows get the bits they get in a full minibatch.
+pub(super) const SAME_BITS_ROWS: usize = 3;
+
+/// Inputs passed through the extractor at once when the cache grows.
+const CACHE_BATCH: usize = 256;
+
 impl FeatureCache {
-    /// The cached features of `head`'s inputs, extended to cover all of `data`.
+    /// The cached features of `head`'s inputs, extended to cover all of `data`; `None`
+    /// when `data` is too small for a batch with minibatch bits.
     fn extend(
         &mut self,
         model: &Model,
         head: Head,
         data: &[(Input, Action)],
-    ) -> candle_core::Result<&[[f32; FEATURE_DIM]]> {
-        let cached = &mut self.per_head[head.index()];
-        for (input, _) in &data[cached.len().min(data.len())..] {
-            let f = model.features(&model::batch_tensor(std::slice::from_ref(input))?)?;
-            let row: Vec<f32> = f.flatten_all()?.to_vec1()?;
-            let row: [f32; FEATURE_DIM] = row
-                .try_into()
-                .map_err(|_| candle_core::Error::Msg("feature width".into()))?;
-            cached.push(row);
+    ) -> candle_core::Result<Option<&[[f32; FEATURE_DIM]]>> {
+        if data.len() < SAME_BITS_ROWS {
+            return Ok(None);
         }
-        Ok(&cached[..data.len()])
+        let cached = &mut self.per_head[head.index()];
+        while cached.len() < data.len() {
+            let start = cached.len();
+            let end = (start + CACHE_BATCH).min(data.len());
+            // Too few new inputs for a batch of their own: pass some cached ones again.
+            let from = start.min(end.saturating_sub(SAME_BITS_ROWS));
+            let inputs: Vec<Input> = data[from..end].iter().map(|(x, _)| *x).collect();
+            let rows = model
+                .features(&model::batch_tensor(&inputs)?)?
+                .to_vec2::<f32>()?;
+            for row in &rows[start - from..] {
+                let row: [f32; FEATURE_DIM] = row
+                    .as_slice()
+                    .try_into()
+                    .map_err(|_| candle_core::Error::Msg("feature width".into()))?;
+                cached.push(row);
+            }
+        }
+        Ok(Some(&cached[..data.len()]))
     }
 
     fn clear(&mut self) {
@@ -103,7 +125,7 @@ impl Update<'_> {
             return Ok(0.0);
         }
         let frozen = if self.frozen {
-            Some(cache.extend(self.model, self.head, data)?)
+            cache.extend(self.model, self.head, data)?
         } else {
             cache.clear();
             None
@@ -187,23 +209,45 @@ mod tests {
             .unwrap();
         let cached = &cache.per_head[Head::Grasp.index()];
         assert_eq!(cached.len(), grasp.len());
-        for ((input, _), row) in grasp.iter().zip(cached) {
-            let f = model
-                .features(&model::batch_tensor(&[*input]).unwrap())
-                .unwrap();
+        let inputs: Vec<Input> = grasp.iter().map(|(x, _)| *x).collect();
+        let minibatch = model
+            .features(&model::batch_tensor(&inputs).unwrap())
+            .unwrap();
+        let minibatch = minibatch.to_vec2::<f32>().unwrap();
+        for (row, expected) in cached.iter().zip(&minibatch) {
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(
-                f.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
-                row.to_vec()
+                bits(row),
+                bits(expected),
+                "a cached row differs from its minibatch row"
             );
         }
-        // New inputs extend the cache; the old rows stay as they were.
+        // One new input at a time extends the cache with the bits of a whole batch, and
+        // the old rows stay as they were.
         let first = cached.clone();
-        let more = data(9);
-        update(Head::Grasp, true)
-            .run(&more, &mut cache, &mut rng, &mut opt)
+        let more = data(8);
+        for n in 7..=8 {
+            update(Head::Grasp, true)
+                .run(&more[..n], &mut cache, &mut rng, &mut opt)
+                .unwrap();
+        }
+        let grown = &cache.per_head[Head::Grasp.index()];
+        assert_eq!(grown.len(), 8);
+        assert_eq!(grown[..6], first[..]);
+        let inputs: Vec<Input> = more.iter().map(|(x, _)| *x).collect();
+        let whole = model
+            .features(&model::batch_tensor(&inputs).unwrap())
             .unwrap();
-        assert_eq!(cache.per_head[Head::Grasp.index()].len(), 9);
-        assert_eq!(cache.per_head[Head::Grasp.index()][..6], first[..]);
+        let whole = whole.to_vec2::<f32>().unwrap();
+        for (row, expected) in grown.iter().zip(&whole) {
+            assert_eq!(row.to_vec(), *expected);
+        }
+        // Too little data for a batch with minibatch bits: no cache.
+        let mut small = FeatureCache::default();
+        update(Head::Retract, true)
+            .run(&data(2), &mut small, &mut rng, &mut opt)
+            .unwrap();
+        assert!(small.per_head.iter().all(Vec::is_empty));
         // A step that trains the extractor empties every head's cache.
         let mut vars = model.part_vars(policy_core::arch::Part::Head(Head::Approach));
         vars.extend(model.part_vars(policy_core::arch::Part::Features));
