@@ -9,6 +9,7 @@
 pub mod conditions;
 pub mod env;
 pub mod error;
+pub mod estimator;
 pub mod faults;
 pub mod geometry;
 pub mod layout;
