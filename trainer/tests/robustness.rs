@@ -167,6 +167,33 @@ fn the_expert_on_the_observation_differs_from_the_true_state_only_under_noise() 
     }
 }
 
+/// Under `ideal` the estimator is the identity, so the expert behind it is the expert on
+/// the true state episode for episode; under `realistic` it acts on neither the truth nor
+/// the raw observation.
+#[test]
+fn the_expert_on_the_estimate_is_the_expert_under_ideal_and_its_own_under_noise() {
+    let c = config(6, 1);
+    let cell = |subject, profile: &Profile| {
+        robustness::measure(&c, subject, profile, Perturbation::None).unwrap()
+    };
+    let ideal = Profile::ideal();
+    assert_eq!(
+        cell(Subject::ExpertEstimated, &ideal),
+        cell(Subject::ExpertTrueState, &ideal)
+    );
+    let realistic = Profile::realistic();
+    let estimated = cell(Subject::ExpertEstimated, &realistic);
+    let observed = cell(Subject::ExpertObserved, &realistic);
+    assert_eq!(estimated.len(), 6);
+    let wins = |r: &[sim_harness::rollout::EpisodeResult]| r.iter().filter(|e| e.success).count();
+    assert!(
+        wins(&estimated) > wins(&observed),
+        "{} vs {}",
+        wins(&estimated),
+        wins(&observed)
+    );
+}
+
 #[test]
 fn reports_do_not_depend_on_the_thread_count_and_are_written() {
     let small = |threads| RobustnessConfig {
@@ -178,10 +205,10 @@ fn reports_do_not_depend_on_the_thread_count_and_are_written() {
     let one = robustness::run(&small(1)).unwrap();
     let two = robustness::run(&small(2)).unwrap();
     assert_eq!(one, two);
-    // 2 profiles × 2 perturbations × (2 experts + arbiter + on-completion).
-    assert_eq!(one.rows.len(), 16);
-    // (2 noise + 2 delay levels) × (expert + arbiter).
-    assert_eq!(one.sweeps.len(), 8);
+    // 2 profiles × 2 perturbations × (3 experts + arbiter + on-completion).
+    assert_eq!(one.rows.len(), 20);
+    // (2 noise + 2 delay levels) × (2 experts + arbiter).
+    assert_eq!(one.sweeps.len(), 12);
     assert!(
         one.rows
             .iter()
@@ -195,6 +222,7 @@ fn reports_do_not_depend_on_the_thread_count_and_are_written() {
     for (controller, tables) in [
         ("expert, true state", 1),
         ("expert, observation", 3),
+        ("expert, estimated observation", 3),
         ("test-int8, arbiter every step", 3),
         ("test-int8, on-completion", 1),
     ] {
@@ -203,7 +231,7 @@ fn reports_do_not_depend_on_the_thread_count_and_are_written() {
     }
     let csv = std::fs::read_to_string(dir.path().join("robustness.csv")).unwrap();
     assert!(csv.starts_with("profile,perturbation,controller,episodes,successes,success_rate"));
-    assert_eq!(csv.lines().count(), 1 + 16);
+    assert_eq!(csv.lines().count(), 1 + 20);
     for svg in ["noise.svg", "latency.svg"] {
         let text = std::fs::read_to_string(dir.path().join(svg)).unwrap();
         assert!(
@@ -248,6 +276,18 @@ fn the_robustness_cli_labels_its_blobs_and_writes_its_files() {
             "{label}: {md}"
         );
     }
+    // Without blobs: the experts' rows only.
+    let experts = dir.path().join("experts");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .arg("robustness")
+        .args(["--episodes", "1", "--seed", "4", "--threads", "1", "--out"])
+        .arg(&experts)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(experts.join("robustness.csv")).unwrap();
+    // 3 profiles × 2 perturbations × 3 experts.
+    assert_eq!(csv.lines().count(), 1 + 18, "{csv}");
     for f in [
         "robustness.csv",
         "sweeps.csv",

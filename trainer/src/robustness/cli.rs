@@ -12,8 +12,8 @@ use crate::error::{Result, TrainError};
 pub struct RobustnessArgs {
     /// A policy blob, `PATH` or `LABEL=PATH` (repeat for more: f32 and int8, nominal and
     /// robust). The label defaults to the file's stem, prefixed by its directory's name
-    /// when two blobs share a stem.
-    #[arg(long, required = true)]
+    /// when two blobs share a stem. None: the experts' rows only.
+    #[arg(long)]
     pub blob: Vec<String>,
     #[arg(long, default_value_t = 200)]
     pub episodes: usize,

@@ -3,11 +3,13 @@
 //!
 //! For every profile (ideal, realistic, harsh) and perturbation (none, knock) it measures
 //! the expert on the true state (the profile's world, seen exactly and at once), the expert
-//! on the corrupted observation, each blob as it ships (a deployed blob's arbiter deciding
+//! on the corrupted observation, the expert on the estimated observation (the corrupted
+//! observation through [`sim_harness::estimator`], configured with the profile's sensor
+//! noise and delay: the ceiling of a policy over that estimator), each blob as it ships (a deployed blob's arbiter deciding
 //! every step), and a deployed blob on the paper's on-completion schedule
 //! ([`OnCompletion`]). Two sweeps follow under nominal dynamics: success against sensor
 //! noise (multiples of `realistic`'s, no delay) and against latency (no noise), for the
-//! expert on the observation and each blob. Episode `i` of every cell uses harness episode
+//! expert on the observation, the expert on the estimated observation and each blob. Episode `i` of every cell uses harness episode
 //! seed `i` of `--seed` (the seeds of `sim-harness conditions`, `parity` and `faults`), and
 //! every condition draw is seeded by the episode seed, so results do not depend on
 //! `--threads`. Files: [`report`].
@@ -23,6 +25,7 @@ use policy_core::Policy;
 use policy_core::arch::{Head, ModelKind};
 use serde::Serialize;
 use sim_harness::conditions::{Perturbation, Profile};
+use sim_harness::estimator::{Estimated, EstimatorConfig};
 use sim_harness::rollout::{Conditions, EpisodeResult, PolicyController, Sequencing};
 use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Scene, Task};
@@ -89,6 +92,9 @@ pub enum Subject {
     ExpertTrueState,
     /// The expert acting on what the profile's sensor reports.
     ExpertObserved,
+    /// The expert acting on the [`sim_harness::estimator::Estimator`]'s output for what the sensor reports (the
+    /// estimator knows the profile's per-step noise and delay, not its calibration bias).
+    ExpertEstimated,
     /// Blob number `blob`, on `schedule` (on-completion only for deployed blobs).
     Blob { blob: usize, schedule: Schedule },
 }
@@ -224,7 +230,11 @@ impl Bench<'_> {
     /// The table's subjects: both experts, then each blob as it ships and, for deployed
     /// blobs, on the on-completion schedule.
     fn table_subjects(&self) -> Vec<Subject> {
-        let mut subjects = vec![Subject::ExpertTrueState, Subject::ExpertObserved];
+        let mut subjects = vec![
+            Subject::ExpertTrueState,
+            Subject::ExpertObserved,
+            Subject::ExpertEstimated,
+        ];
         for (i, b) in self.config.blobs.iter().enumerate() {
             subjects.push(Subject::Blob {
                 blob: i,
@@ -245,6 +255,7 @@ impl Bench<'_> {
         match subject {
             Subject::ExpertTrueState => "expert, true state".into(),
             Subject::ExpertObserved => "expert, observation".into(),
+            Subject::ExpertEstimated => "expert, estimated observation".into(),
             Subject::Blob { blob, schedule } => {
                 let b = &self.config.blobs[blob];
                 let how = match (policy(b).map(|p| p.kind()), schedule) {
@@ -284,7 +295,7 @@ impl Bench<'_> {
 
     fn sweeps(&mut self) -> Result<Vec<SweepRow>> {
         let ideal = Profile::ideal();
-        let mut subjects = vec![Subject::ExpertObserved];
+        let mut subjects = vec![Subject::ExpertObserved, Subject::ExpertEstimated];
         subjects.extend((0..self.config.blobs.len()).map(|blob| Subject::Blob {
             blob,
             schedule: Schedule::EveryStep,
@@ -358,6 +369,14 @@ fn episodes(
             run_with(bench, &truth, by_expert)
         }
         Subject::ExpertObserved => run_with(bench, &observed, by_expert),
+        Subject::ExpertEstimated => {
+            let estimator = EstimatorConfig::for_profile(
+                profile,
+                c.object.yaw_period(),
+                c.task == Task::Rotated,
+            );
+            run_with(bench, &observed, || Estimated::new(estimator, by_expert()))
+        }
         Subject::Blob { blob, schedule } => {
             let p = policy(&c.blobs[blob])?;
             let phase = move |x: &Input| expert.phase(x).head();

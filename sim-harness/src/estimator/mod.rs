@@ -14,9 +14,11 @@
 //!   (the quaternion sum of `apply_action`) — and adds what the model says happened since
 //!   the observation was taken. The block moves with the gripper only while held.
 //! - **Filtering.** A scalar Kalman filter per coordinate of the gripper position, of the
-//!   block's world position and of the block's world yaw (folded by its symmetry): still
-//!   unless held (small process noise), moving with the gripper when held (larger process
-//!   noise), with the sensor's per-step σ as measurement noise. An innovation beyond
+//!   block's world position and of the block's world yaw (folded by its symmetry), with the
+//!   sensor's per-step σ as measurement noise. A block at rest is still (small process
+//!   noise); a held block (closed fingers, block between them, by the expert's `holding`
+//!   test on the estimate) moves with the gripper and is measured by its observed position
+//!   relative to the gripper, which does not age while it is held. An innovation beyond
 //!   [`EstimatorConfig::gate_sigmas`] standard deviations (a knock, a push) restarts that
 //!   coordinate from the measurement. The per-episode calibration bias is, by construction,
 //!   invisible to it.
@@ -70,9 +72,11 @@ pub struct EstimatorConfig {
     /// Process noise (σ per step) of a block at rest: metres, radians.
     pub still_pos_m: f32,
     pub still_yaw_rad: f32,
-    /// Process noise of a held block (and of the gripper's dead reckoning): metres, radians.
-    pub moving_pos_m: f32,
-    pub moving_yaw_rad: f32,
+    /// Process noise of a held block relative to the gripper: metres, radians.
+    pub held_pos_m: f32,
+    pub held_yaw_rad: f32,
+    /// Process noise of the gripper's dead reckoning per step, metres.
+    pub reckon_pos_m: f32,
     /// Innovations beyond this many standard deviations restart a coordinate.
     pub gate_sigmas: f32,
     /// The block counts as held when the finger opening (sum of both joints) is below
@@ -102,8 +106,9 @@ impl EstimatorConfig {
             yaw_lag: 0.5,
             still_pos_m: 0.0005,
             still_yaw_rad: 0.3f32.to_radians(),
-            moving_pos_m: 0.003,
-            moving_yaw_rad: 1.5f32.to_radians(),
+            held_pos_m: 0.001,
+            held_yaw_rad: 1.5f32.to_radians(),
+            reckon_pos_m: 0.003,
             gate_sigmas: 5.0,
             held_width: 0.058,
             held_xy_m: 0.02,
@@ -202,8 +207,10 @@ struct Derived {
     fingers: [f32; 2],
 }
 
-/// Bytes of [`Estimator`]'s state (its configuration included).
+/// Bytes of [`Estimator`]'s state, its configuration included (296 on x86-64, where
+/// `usize` is 8 bytes): a small part of policy-core's 2 KiB state + scratch budget.
 pub const STATE_BYTES: usize = core::mem::size_of::<Estimator>();
+const _: () = assert!(STATE_BYTES <= 320);
 
 impl Estimator {
     pub fn new(config: EstimatorConfig) -> Estimator {
@@ -232,7 +239,10 @@ impl Estimator {
 
     /// The observation's age in steps now.
     fn age(&self) -> usize {
-        self.config.delay_steps.min(MAX_DELAY).min(self.steps as usize)
+        self.config
+            .delay_steps
+            .min(MAX_DELAY)
+            .min(self.steps as usize)
     }
 
     /// The improved policy input for the input received this step.
@@ -242,29 +252,43 @@ impl Estimator {
         }
         let c = self.config;
         let age = self.age();
-        let moved: [f32; 3] =
-            core::array::from_fn(|k| self.reckoned[0][k] - self.reckoned[age][k]);
+        let moved: [f32; 3] = core::array::from_fn(|k| self.reckoned[0][k] - self.reckoned[age][k]);
         let turned = self.reckoned_yaw[0] - self.reckoned_yaw[age];
         let held = self.held;
         let var = |s: f32| s * s;
 
-        // Gripper: measured then, plus the dead-reckoned motion since.
+        // Gripper: measured then, plus the dead-reckoned motion since. A held block keeps
+        // its place relative to the gripper through the gripper's correction.
         let mut grip = [0.0f32; 3];
         for (k, g) in grip.iter_mut().enumerate() {
             let z = input[GRIP_POS.start + k] + moved[k];
+            let before = self.grip[k];
             *g = self.grip[k].update(z, var(c.grip_pos_m), c.gate_sigmas, 0.0);
+            if held && before.known && self.object[k].known {
+                self.object[k].value += *g - before.value;
+            }
         }
-        // Block: where it was seen, moved with the gripper since if held.
+        // Block: where it was seen (still), or where it was seen relative to the gripper,
+        // put at the gripper's estimate (held; that relative position does not age).
         let mut object = [0.0f32; 3];
         for (k, o) in object.iter_mut().enumerate() {
-            let z = input[OBJECT_POS.start + k] + if held { moved[k] } else { 0.0 };
-            *o = self.object[k].update(z, var(c.object_pos_m), c.gate_sigmas, 0.0);
+            let seen = input[OBJECT_POS.start + k];
+            let (z, r) = if held {
+                let rel = seen - input[GRIP_POS.start + k];
+                (grip[k] + rel, var(c.object_pos_m) + var(c.grip_pos_m))
+            } else {
+                (seen, var(c.object_pos_m))
+            };
+            *o = self.object[k].update(z, r, c.gate_sigmas, 0.0);
         }
         // Block yaw in the model frame: seen relative to the gripper's yaw of then.
         let p = c.yaw_period;
         let rel_yaw = if c.gripper_yaw {
             let then = self.reckoned_yaw[age];
-            let z = fold(input[OBJECT_YAW] + then + if held { turned } else { 0.0 }, p);
+            let z = fold(
+                input[OBJECT_YAW] + then + if held { turned } else { 0.0 },
+                p,
+            );
             let w = self
                 .object_yaw
                 .update(z, var(c.object_yaw_rad), c.gate_sigmas, p);
@@ -312,35 +336,47 @@ impl Estimator {
             return;
         }
         let c = self.config;
-        let unit = |v: f32| if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 };
+        let unit = |v: f32| {
+            if v.is_finite() {
+                v.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            }
+        };
         let shift: [f32; 3] =
             core::array::from_fn(|k| c.pos_gain * c.pos_step * unit(action[ACTION_POS.start + k]));
         let mut yaw_now = self.reckoned_yaw[0];
         if c.gripper_yaw {
-            self.yaw_command =
-                (self.yaw_command + c.yaw_step * unit(action[ACTION_YAW])).clamp(-c.yaw_limit, c.yaw_limit);
+            // max / min rather than clamp: no panic on a misconfigured limit.
+            let limit = c.yaw_limit.abs();
+            self.yaw_command = (self.yaw_command + c.yaw_step * unit(action[ACTION_YAW]))
+                .max(-limit)
+                .min(limit);
             yaw_now += c.yaw_lag * (self.yaw_command - yaw_now);
         }
         let turned = yaw_now - self.reckoned_yaw[0];
         self.reckoned.copy_within(0..MAX_DELAY, 1);
         self.reckoned_yaw.copy_within(0..MAX_DELAY, 1);
-        for k in 0..3 {
-            self.reckoned[0][k] += shift[k];
+        for (r, d) in self.reckoned[0].iter_mut().zip(shift) {
+            *r += d;
         }
         self.reckoned_yaw[0] = yaw_now;
         self.steps = self.steps.saturating_add(1).min(MAX_DELAY as u8);
         let var = |s: f32| s * s;
         let (q_pos, q_yaw) = if self.held {
-            (var(c.moving_pos_m), var(c.moving_yaw_rad))
+            (var(c.held_pos_m), var(c.held_yaw_rad))
         } else {
             (var(c.still_pos_m), var(c.still_yaw_rad))
         };
-        for k in 0..3 {
-            self.grip[k].predict(shift[k], var(c.moving_pos_m));
-            let carried = if self.held { shift[k] } else { 0.0 };
-            self.object[k].predict(carried, q_pos);
+        for ((g, o), d) in self.grip.iter_mut().zip(&mut self.object).zip(shift) {
+            g.predict(d, var(c.reckon_pos_m));
+            o.predict(if self.held { d } else { 0.0 }, q_pos);
         }
-        let carried = if self.held && c.gripper_yaw { turned } else { 0.0 };
+        let carried = if self.held && c.gripper_yaw {
+            turned
+        } else {
+            0.0
+        };
         self.object_yaw.predict(carried, q_yaw);
         self.object_yaw.value = fold(self.object_yaw.value, c.yaw_period);
     }
@@ -387,3 +423,6 @@ impl<C: Controller> Controller for Estimated<C> {
         action
     }
 }
+
+#[cfg(test)]
+mod tests;
