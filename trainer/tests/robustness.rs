@@ -167,6 +167,23 @@ fn the_expert_on_the_observation_differs_from_the_true_state_only_under_noise() 
     }
 }
 
+/// A deployed blob behind the estimator is the blob as shipped under `ideal` (the
+/// estimator is the identity there; what it does under noise is tested in sim-harness).
+#[test]
+fn a_blob_behind_the_estimator_is_the_blob_under_ideal() {
+    let c = config(6, 1);
+    let cell = |subject, profile: &Profile| {
+        robustness::measure(&c, subject, profile, Perturbation::None).unwrap()
+    };
+    let shipped = Subject::Blob {
+        blob: 0,
+        schedule: trainer::a3c::Schedule::EveryStep,
+    };
+    let behind = cell(Subject::BlobEstimated { blob: 0 }, &Profile::ideal());
+    assert_eq!(behind.len(), 6);
+    assert_eq!(behind, cell(shipped, &Profile::ideal()));
+}
+
 /// Under `ideal` the estimator is the identity, so the expert behind it is the expert on
 /// the true state episode for episode; under `realistic` it acts on neither the truth nor
 /// the raw observation.
@@ -205,10 +222,11 @@ fn reports_do_not_depend_on_the_thread_count_and_are_written() {
     let one = robustness::run(&small(1)).unwrap();
     let two = robustness::run(&small(2)).unwrap();
     assert_eq!(one, two);
-    // 2 profiles × 2 perturbations × (3 experts + arbiter + on-completion).
-    assert_eq!(one.rows.len(), 20);
-    // (2 noise + 2 delay levels) × (2 experts + arbiter).
-    assert_eq!(one.sweeps.len(), 12);
+    // 2 profiles × 2 perturbations × (3 experts + arbiter + on-completion + arbiter
+    // behind the estimator).
+    assert_eq!(one.rows.len(), 24);
+    // (2 noise + 2 delay levels) × (2 experts + arbiter + arbiter behind the estimator).
+    assert_eq!(one.sweeps.len(), 16);
     assert!(
         one.rows
             .iter()
@@ -225,13 +243,14 @@ fn reports_do_not_depend_on_the_thread_count_and_are_written() {
         ("expert, estimated observation", 3),
         ("test-int8, arbiter every step", 3),
         ("test-int8, on-completion", 1),
+        ("test-int8, arbiter every step, estimated observation", 3),
     ] {
         let lines = md.matches(&format!("| {controller} |")).count();
         assert_eq!(lines, tables, "{controller}: {md}");
     }
     let csv = std::fs::read_to_string(dir.path().join("robustness.csv")).unwrap();
     assert!(csv.starts_with("profile,perturbation,controller,episodes,successes,success_rate"));
-    assert_eq!(csv.lines().count(), 1 + 20);
+    assert_eq!(csv.lines().count(), 1 + 24);
     for svg in ["noise.svg", "latency.svg"] {
         let text = std::fs::read_to_string(dir.path().join(svg)).unwrap();
         assert!(

@@ -97,6 +97,9 @@ pub enum Subject {
     ExpertEstimated,
     /// Blob number `blob`, on `schedule` (on-completion only for deployed blobs).
     Blob { blob: usize, schedule: Schedule },
+    /// Deployed blob number `blob`, its arbiter deciding every step, behind the estimator
+    /// (as [`Subject::ExpertEstimated`]; the blob is not retrained for it).
+    BlobEstimated { blob: usize },
 }
 
 /// Success of one controller under one set of conditions.
@@ -245,6 +248,7 @@ impl Bench<'_> {
                     blob: i,
                     schedule: Schedule::OnCompletion,
                 });
+                subjects.push(Subject::BlobEstimated { blob: i });
             }
         }
         subjects
@@ -265,6 +269,12 @@ impl Bench<'_> {
                     _ => "heads, expert-sequenced",
                 };
                 format!("{}, {how}", b.label)
+            }
+            Subject::BlobEstimated { blob } => {
+                format!(
+                    "{}, arbiter every step, estimated observation",
+                    self.config.blobs[blob].label
+                )
             }
         }
     }
@@ -296,10 +306,15 @@ impl Bench<'_> {
     fn sweeps(&mut self) -> Result<Vec<SweepRow>> {
         let ideal = Profile::ideal();
         let mut subjects = vec![Subject::ExpertObserved, Subject::ExpertEstimated];
-        subjects.extend((0..self.config.blobs.len()).map(|blob| Subject::Blob {
-            blob,
-            schedule: Schedule::EveryStep,
-        }));
+        for (blob, b) in self.config.blobs.iter().enumerate() {
+            subjects.push(Subject::Blob {
+                blob,
+                schedule: Schedule::EveryStep,
+            });
+            if policy(b).is_ok_and(|p| p.kind() == ModelKind::Deployed) {
+                subjects.push(Subject::BlobEstimated { blob });
+            }
+        }
         let mut points: Vec<(&'static str, f64, Profile)> = Vec::new();
         for &k in &self.config.noise_levels {
             points.push(("noise_scale", k, ideal.with_noise_scale(k)));
@@ -370,12 +385,15 @@ fn episodes(
         }
         Subject::ExpertObserved => run_with(bench, &observed, by_expert),
         Subject::ExpertEstimated => {
-            let estimator = EstimatorConfig::for_profile(
-                profile,
-                c.object.yaw_period(),
-                c.task == Task::Rotated,
-            );
+            let estimator = estimator_for(c, profile);
             run_with(bench, &observed, || Estimated::new(estimator, by_expert()))
+        }
+        Subject::BlobEstimated { blob } => {
+            let p = policy(&c.blobs[blob])?;
+            let estimator = estimator_for(c, profile);
+            run_with(bench, &observed, || {
+                Estimated::new(estimator, PolicyController::new(p, Sequencing::Arbiter))
+            })
         }
         Subject::Blob { blob, schedule } => {
             let p = policy(&c.blobs[blob])?;
@@ -392,6 +410,11 @@ fn episodes(
             }
         }
     }
+}
+
+/// The estimator for `profile` on the bench's task and object.
+fn estimator_for(c: &RobustnessConfig, profile: &Profile) -> EstimatorConfig {
+    EstimatorConfig::for_profile(profile, c.object.yaw_period(), c.task == Task::Rotated)
 }
 
 /// The bench's episodes under `conditions`, one controller per thread from `make`.
