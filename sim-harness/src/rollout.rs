@@ -439,21 +439,23 @@ where
     C: Controller,
     F: Fn() -> C + Sync,
 {
-    let all = Episodes {
+    run_episodes_until_failures(
         scene,
         task,
         seeds,
         threads,
+        make_controller,
         conditions,
-    };
-    all.run(make_controller, None)
+        None,
+    )
 }
 
-/// [`run_episodes_in`] that gives up once more than `max_failures` episodes have failed:
-/// the results of the seeds up to and including the failure that exceeded it (in seed
-/// order), or of every seed. Threads take seeds in order and stop taking them past the
-/// deciding failure, so the results are those of a serial run stopped there, whatever the
-/// thread count; a stopping rule that cannot pass any more spends no further episodes.
+/// [`run_episodes_in`] that gives up once more than `max_failures` episodes have failed
+/// (`None`: never): the results of the seeds up to and including the failure that
+/// exceeded it (in seed order), or of every seed. Threads take seeds in order and stop
+/// taking them past the deciding failure, so the results are those of a serial run
+/// stopped there, whatever the thread count; a stopping rule that cannot pass any more
+/// spends no further episodes.
 ///
 /// # Errors
 /// As [`run_episodes_in`].
@@ -464,32 +466,71 @@ pub fn run_episodes_until_failures<C, F>(
     threads: usize,
     make_controller: F,
     conditions: &Conditions,
-    max_failures: usize,
+    max_failures: Option<usize>,
 ) -> Result<Vec<EpisodeResult>, SimError>
 where
     C: Controller,
     F: Fn() -> C + Sync,
 {
-    let all = Episodes {
-        scene,
-        task,
-        seeds,
-        threads,
-        conditions,
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    // Seeds past `last` are not run; it only ever falls, never below the deciding
+    // failure, because seeds are taken in order.
+    let last = AtomicUsize::new(seeds.len().saturating_sub(1));
+    let give_up = Mutex::new(GiveUp {
+        failures: Vec::new(),
+        max_failures,
+    });
+    let threads = threads.clamp(1, seeds.len().max(1));
+    let worker = || -> Result<Vec<(usize, EpisodeResult)>, SimError> {
+        let mut env = FetchEnv::new(scene, task, RewardKind::Sparse)?;
+        let mut controller = make_controller();
+        let mut conditions = conditions.clone();
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, Ordering::SeqCst);
+            if i >= seeds.len() || i > last.load(Ordering::SeqCst) {
+                return Ok(done);
+            }
+            let result = run_episode_in(&mut env, &mut controller, seeds[i], &mut conditions);
+            let result = match result {
+                Ok(r) => r,
+                Err(e) => {
+                    last.store(0, Ordering::SeqCst);
+                    return Err(e);
+                }
+            };
+            if !result.success && max_failures.is_some() {
+                let mut g = give_up.lock().map_err(|_| SimError::WorkerPanicked)?;
+                if let Some(bound) = g.fail(i) {
+                    last.fetch_min(bound, Ordering::SeqCst);
+                }
+            }
+            done.push((i, result));
+        }
     };
-    all.run(make_controller, Some(max_failures))
+    let parts: Vec<Result<Vec<(usize, EpisodeResult)>, SimError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads).map(|_| s.spawn(worker)).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or(Err(SimError::WorkerPanicked)))
+            .collect()
+    });
+    let mut all = Vec::with_capacity(seeds.len());
+    for part in parts {
+        all.extend(part?);
+    }
+    all.sort_by_key(|(i, _)| *i);
+    let last = last.load(Ordering::SeqCst);
+    Ok(all
+        .into_iter()
+        .take_while(|(i, _)| *i <= last)
+        .map(|(_, r)| r)
+        .collect())
 }
 
-/// The episodes of one parallel run.
-struct Episodes<'a> {
-    scene: &'a Scene,
-    task: Task,
-    seeds: &'a [u64],
-    threads: usize,
-    conditions: &'a Conditions,
-}
-
-/// Failure indices seen so far, and the last index still worth running.
+/// Failure indices seen so far (in order), and how many a run may have.
 struct GiveUp {
     failures: Vec<usize>,
     max_failures: Option<usize>,
@@ -502,75 +543,5 @@ impl GiveUp {
         self.failures.insert(at, index);
         self.max_failures
             .and_then(|m| self.failures.get(m).copied())
-    }
-}
-
-impl Episodes<'_> {
-    fn run<C, F>(
-        &self,
-        make_controller: F,
-        max_failures: Option<usize>,
-    ) -> Result<Vec<EpisodeResult>, SimError>
-    where
-        C: Controller,
-        F: Fn() -> C + Sync,
-    {
-        use std::sync::Mutex;
-        use std::sync::atomic::{AtomicUsize, Ordering};
-        let next = AtomicUsize::new(0);
-        // Seeds past `last` are not run; it only ever falls, never below the deciding
-        // failure, because seeds are taken in order.
-        let last = AtomicUsize::new(self.seeds.len().saturating_sub(1));
-        let give_up = Mutex::new(GiveUp {
-            failures: Vec::new(),
-            max_failures,
-        });
-        let threads = self.threads.clamp(1, self.seeds.len().max(1));
-        let worker = || -> Result<Vec<(usize, EpisodeResult)>, SimError> {
-            let mut env = FetchEnv::new(self.scene, self.task, RewardKind::Sparse)?;
-            let mut controller = make_controller();
-            let mut conditions = self.conditions.clone();
-            let mut done = Vec::new();
-            loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                if i >= self.seeds.len() || i > last.load(Ordering::SeqCst) {
-                    return Ok(done);
-                }
-                let result =
-                    run_episode_in(&mut env, &mut controller, self.seeds[i], &mut conditions);
-                let result = match result {
-                    Ok(r) => r,
-                    Err(e) => {
-                        last.store(0, Ordering::SeqCst);
-                        return Err(e);
-                    }
-                };
-                if !result.success {
-                    let mut g = give_up.lock().map_err(|_| SimError::WorkerPanicked)?;
-                    if let Some(bound) = g.fail(i) {
-                        last.fetch_min(bound, Ordering::SeqCst);
-                    }
-                }
-                done.push((i, result));
-            }
-        };
-        let parts: Vec<Result<Vec<(usize, EpisodeResult)>, SimError>> = std::thread::scope(|s| {
-            let handles: Vec<_> = (0..threads).map(|_| s.spawn(worker)).collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or(Err(SimError::WorkerPanicked)))
-                .collect()
-        });
-        let mut all = Vec::with_capacity(self.seeds.len());
-        for part in parts {
-            all.extend(part?);
-        }
-        all.sort_by_key(|(i, _)| *i);
-        let last = last.load(Ordering::SeqCst);
-        Ok(all
-            .into_iter()
-            .take_while(|(i, _)| *i <= last)
-            .map(|(_, r)| r)
-            .collect())
     }
 }

@@ -42,7 +42,7 @@ fn giving_up_keeps_the_serial_prefix_up_to_the_deciding_failure() {
                 threads,
                 make,
                 &conditions,
-                max_failures,
+                Some(max_failures),
             )
             .unwrap();
             assert_eq!(
@@ -60,7 +60,7 @@ fn giving_up_keeps_the_serial_prefix_up_to_the_deciding_failure() {
         2,
         make,
         &conditions,
-        failures.len(),
+        Some(failures.len()),
     )
     .unwrap();
     assert_eq!(all, serial);

@@ -113,20 +113,15 @@ impl Evaluation<'_> {
             Perturbation::None,
             self.scene.object(),
         );
-        let make = || PolicyController::new(policy, sequencing);
-        let (scene, task, threads) = (self.scene, self.task, self.threads);
-        Ok(match max_failures {
-            None => rollout::run_episodes_in(scene, task, &seeds, threads, make, &conditions)?,
-            Some(max) => rollout::run_episodes_until_failures(
-                scene,
-                task,
-                &seeds,
-                threads,
-                make,
-                &conditions,
-                max,
-            )?,
-        })
+        Ok(rollout::run_episodes_until_failures(
+            self.scene,
+            self.task,
+            &seeds,
+            self.threads,
+            || PolicyController::new(policy, sequencing),
+            &conditions,
+            max_failures,
+        )?)
     }
 
     /// Runs `blob` on the evaluation's episodes and summarises them.
