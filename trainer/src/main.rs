@@ -60,7 +60,7 @@ struct Train {
     #[arg(long, default_value_t = BcConfig::default().pipeline_budget)]
     pipeline_budget: usize,
     /// How the choreographer's periodic evaluations end training.
-    #[arg(long, value_enum, default_value = "lower-bound")]
+    #[arg(long, value_enum, default_value = "confirmed")]
     stop_rule: StopRule,
     /// The conditions of every training episode and evaluation (ideal, realistic, harsh):
     /// the learner sees the profile's noisy, late sensor output, the expert labels from

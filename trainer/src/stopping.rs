@@ -10,7 +10,11 @@
 //!
 //! The guarantee holds per evaluation. A training loop that checks after every periodic
 //! evaluation gets many chances to pass by luck; [`StoppingRule::for_looks`] spreads the
-//! error over the planned number of checks (Bonferroni).
+//! error over the planned number of checks (Bonferroni). When the looks reuse the same
+//! episodes and their number is not known in advance, a pass is instead confirmed on fresh
+//! episodes, the `k`-th confirmation spending half of what the previous one left
+//! ([`StoppingRule::confirmation`]): the chance that any confirmation passes a policy
+//! below the threshold stays under 1 − `confidence`, however many are needed.
 
 /// Invalid inputs to the bound or the rule.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -204,6 +208,29 @@ pub struct Verdict {
     pub stops: bool,
 }
 
+/// A periodic evaluation under a rule whose passes are confirmed: the verdict on the
+/// stopping episodes, and the confirmation's when the screen passed and one ran.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Judged {
+    pub screen: Verdict,
+    pub confirmation: Option<Verdict>,
+}
+
+impl Judged {
+    /// A verdict that needs no confirmation.
+    pub fn unconfirmed(screen: Verdict) -> Judged {
+        Judged {
+            screen,
+            confirmation: None,
+        }
+    }
+
+    /// The verdict that counts: the confirmation's when one ran.
+    pub fn verdict(&self) -> Verdict {
+        self.confirmation.unwrap_or(self.screen)
+    }
+}
+
 impl Evidence {
     /// The evidence's success rate.
     pub fn rate(&self) -> f64 {
@@ -254,6 +281,35 @@ impl StoppingRule {
         }
         StoppingRule::new(threshold, confidence)?;
         StoppingRule::new(threshold, 1.0 - (1.0 - confidence) / looks as f64)
+    }
+
+    /// The rule of confirmation `k` (from 0) of a pass of this rule: the same threshold,
+    /// at the error 2^-(k+1) of this rule's, so that all confirmations of a run together
+    /// err at most as often as one check of this rule.
+    ///
+    /// # Errors
+    /// [`StoppingError::Confidence`] when `k` is so large that the confidence rounds to 1.
+    pub fn confirmation(&self, k: usize) -> Result<StoppingRule, StoppingError> {
+        let halvings = i32::try_from(k + 1).unwrap_or(i32::MAX);
+        let alpha = (1.0 - self.confidence) * 0.5f64.powi(halvings);
+        StoppingRule::new(self.threshold, 1.0 - alpha)
+    }
+
+    /// Confirmation `k`'s episodes: the smallest evaluation that can pass it, and where it
+    /// starts when confirmations take consecutive blocks of episodes from `first`.
+    ///
+    /// # Errors
+    /// As [`StoppingRule::confirmation`], or a threshold too close to 1.
+    pub fn confirmation_episodes(
+        &self,
+        first: usize,
+        k: usize,
+    ) -> Result<(usize, usize), StoppingError> {
+        let mut offset = first;
+        for j in 0..k {
+            offset += self.confirmation(j)?.min_episodes()?;
+        }
+        Ok((offset, self.confirmation(k)?.min_episodes()?))
     }
 
     /// The smallest evaluation that can support the threshold (every episode a success).

@@ -11,7 +11,7 @@ use trainer::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, PIPELINE, Strategy};
 use trainer::evaluate::{Evaluation, Sequencing};
 use trainer::expert::{Expert, ExpertConfig};
 use trainer::model::{self, Model};
-use trainer::stopping::{StoppingRule, Verdict};
+use trainer::stopping::{Judged, StoppingRule, Verdict};
 
 fn scene_and_expert() -> (Scene, Expert) {
     let scene = Scene::load(Object::Cube).expect("provisioned scene (run `cargo xtask setup`)");
@@ -346,4 +346,46 @@ fn the_pipeline_stage_stops_on_evidence_that_clears_its_rule() {
     assert!(pipeline.saturated);
     assert!(pipeline.episodes < 60, "stopped before the budget");
     assert_eq!(calls.load(std::sync::atomic::Ordering::SeqCst), 1);
+}
+
+#[test]
+fn a_pass_stops_the_choreographer_only_once_a_fresh_confirmation_holds_it() {
+    // Every periodic evaluation passes on the stopping episodes; the first confirmation
+    // fails, the second holds. The run must spend exactly two confirmations, stop on the
+    // second, ship it as its evidence and log the screens' success.
+    let (scene, expert) = scene_and_expert();
+    let model = random_model(6);
+    let rule = StoppingRule::new(0.99, 0.95).expect("rule");
+    let seen = std::sync::Mutex::new(Vec::new());
+    let eval = |_: &Model, spent: usize| -> trainer::error::Result<Judged> {
+        seen.lock().expect("lock").push(spent);
+        let (_, n) = rule.confirmation_episodes(10_300, spent)?;
+        let held = if spent == 0 { n / 2 } else { n };
+        Ok(Judged {
+            screen: rule.judge(300, 300)?,
+            confirmation: Some(rule.confirmation(spent)?.judge(held, n)?),
+        })
+    };
+    let config = A3cConfig {
+        budget: 12,
+        ..A3cConfig::default()
+    };
+    let setup = A3cSetup {
+        scene: &scene,
+        task: Task::Rotated,
+        expert: &expert,
+        config: &config,
+        seed: 5,
+        first_episode: 0,
+        threads: 1,
+        profile: Profile::ideal(),
+    };
+    let result = a3c::train(&setup, &model, &A3cHooks::eval(2, &eval), None).expect("a3c");
+    assert_eq!(*seen.lock().expect("lock"), vec![0, 1]);
+    assert_eq!(result.confirmations, 2);
+    assert_eq!(result.episodes, 4, "stopped after the second evaluation");
+    let shipped = result.evidence.expect("evidence");
+    assert!(shipped.stops);
+    assert_eq!(shipped.evidence.episodes, 437);
+    assert_eq!(result.evaluations, vec![(2, 1.0), (4, 1.0)]);
 }

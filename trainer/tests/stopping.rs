@@ -190,3 +190,37 @@ fn a_verdict_keeps_its_evidence_whether_or_not_it_stops() {
     );
     assert!(!pass.evidence.admits(0.98));
 }
+
+#[test]
+fn confirmations_spend_half_of_what_is_left_on_fresh_consecutive_blocks() {
+    let rule = StoppingRule::new(0.99, 0.95).expect("valid rule");
+    let mut spent = 0.0;
+    let mut next = 10_300;
+    for k in 0..12 {
+        let confirmation = rule.confirmation(k).expect("valid");
+        let alpha = 1.0 - confirmation.confidence;
+        assert!((alpha - 0.05 / f64::from(1u32 << (k + 1))).abs() < 1e-15);
+        spent += alpha;
+        // With no failure allowed, n clean episodes support 99 % when 0.99^n ≤ alpha.
+        let clean = (alpha.ln() / 0.99f64.ln()).ceil() as usize;
+        let (offset, episodes) = rule.confirmation_episodes(10_300, k).expect("valid");
+        assert_eq!(episodes, clean, "confirmation {k}");
+        assert_eq!(
+            offset, next,
+            "confirmation {k} starts where the last one ended"
+        );
+        assert!(confirmation.check(episodes, episodes).is_ok());
+        assert!(confirmation.check(episodes - 1, episodes).is_err());
+        next += episodes;
+    }
+    // However many confirmations a run needs, together they err less than one check.
+    assert!(spent < 0.05);
+    assert_eq!(rule.confirmation_episodes(0, 0), Ok((0, 368)));
+    // The first confirmation asks more of a pass than the stopping episodes did (300/300).
+    assert!(
+        rule.confirmation(0)
+            .expect("valid")
+            .check(300, 300)
+            .is_err()
+    );
+}

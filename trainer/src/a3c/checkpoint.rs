@@ -35,6 +35,9 @@ pub struct ChoreoProgress {
     pub evaluations: Vec<(usize, f64)>,
     /// The evaluation of the arbiter kept in `best` (what ships without a later one).
     pub best_evidence: Option<crate::stopping::Verdict>,
+    /// Confirmations of passes spent so far (records written before they existed: 0).
+    #[serde(default)]
+    pub confirmations: usize,
     /// Each worker's generator after its last finished episode.
     pub rngs: Vec<ChaCha8Rng>,
     pub env_time_s: f64,
@@ -73,6 +76,7 @@ impl State {
                 recent: Vec::new(),
                 evaluations: Vec::new(),
                 best_evidence: None,
+                confirmations: 0,
                 updates_per_worker: vec![0; rngs.len()],
                 rngs,
                 env_time_s: 0.0,

@@ -30,9 +30,17 @@ pub enum Schedule {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum StopRule {
-    /// One evaluation's lower confidence bound (at `stop_confidence`) reaches `threshold`;
-    /// the evaluated weights are the ones shipped. Without a stop, the evaluation with the
-    /// best lower bound is shipped.
+    /// One evaluation's lower confidence bound (at `stop_confidence`) reaches `threshold`
+    /// on the stopping episodes, and the pass is confirmed on fresh episodes
+    /// ([`crate::stopping::StoppingRule::confirmation`]): every periodic evaluation looks
+    /// at the same stopping episodes, so the one that passes first is partly luck; the
+    /// confirmation is not. The confirmed weights ship, with the confirmation as their
+    /// evidence. Without a stop, the evaluation with the best lower bound is shipped, and
+    /// measured once more on fresh episodes for its evidence.
+    Confirmed,
+    /// As [`StopRule::Confirmed`] without the confirmation: the first pass on the stopping
+    /// episodes stops the run (the previous default; its final evaluation can fall outside
+    /// the evidence it stopped on).
     LowerBound,
     /// The last `stop_evaluations` evaluations each reach `threshold`, and the best
     /// evaluation's weights ship (the first version's rule: on 100-episode evaluations it
@@ -67,7 +75,8 @@ pub struct A3cConfig {
     pub threshold: f64,
     pub stop_evaluations: usize,
     pub stop_rule: StopRule,
-    /// Confidence of [`StopRule::LowerBound`]'s one-sided lower bound.
+    /// Confidence of [`StopRule::Confirmed`]'s and [`StopRule::LowerBound`]'s one-sided
+    /// lower bound (all confirmations of a run together err at most this often).
     pub stop_confidence: f64,
     pub reward: Reward,
     pub schedule: Schedule,
@@ -116,7 +125,7 @@ impl Default for A3cConfig {
             window: 100,
             threshold: 0.99,
             stop_evaluations: 2,
-            stop_rule: StopRule::LowerBound,
+            stop_rule: StopRule::Confirmed,
             stop_confidence: 0.95,
             reward: Reward::Dense,
             schedule: Schedule::EveryStep,
@@ -167,12 +176,13 @@ impl A3cConfig {
 
     /// The stopping rule with periodic evaluations, after the latest one (`latest`, judged
     /// by [`A3cConfig::stopping_rule`]; `evaluations`: (episode, success), oldest first,
-    /// the latest included). [`StopRule::LowerBound`]: the latest's verdict.
+    /// the latest included). [`StopRule::Confirmed`], [`StopRule::LowerBound`]: the latest's
+    /// verdict (under the first, a confirmation's when one ran).
     /// [`StopRule::Consecutive`]: the deterministic policy reached `threshold` in each of
     /// the last `stop_evaluations`.
     pub fn stops_on_evaluations(&self, latest: &Verdict, evaluations: &[(usize, f64)]) -> bool {
         match self.stop_rule {
-            StopRule::LowerBound => latest.stops,
+            StopRule::Confirmed | StopRule::LowerBound => latest.stops,
             StopRule::Consecutive => {
                 let last = &evaluations[evaluations.len().saturating_sub(self.stop_evaluations)..];
                 last.len() == self.stop_evaluations && last.iter().all(|e| e.1 >= self.threshold)
@@ -181,14 +191,14 @@ impl A3cConfig {
     }
 
     /// Whether `candidate` should replace `best` as the arbiter to ship: a higher lower
-    /// bound ([`StopRule::LowerBound`]) or success rate ([`StopRule::Consecutive`]); an
+    /// bound ([`StopRule::Confirmed`], [`StopRule::LowerBound`]) or success rate ([`StopRule::Consecutive`]); an
     /// evaluation that stops the run always does.
     pub fn improves(&self, candidate: &Verdict, best: Option<&Verdict>) -> bool {
         let key = |v: &Verdict| match self.stop_rule {
-            StopRule::LowerBound => v.evidence.lower_bound,
+            StopRule::Confirmed | StopRule::LowerBound => v.evidence.lower_bound,
             StopRule::Consecutive => v.evidence.rate(),
         };
-        candidate.stops && self.stop_rule == StopRule::LowerBound
+        candidate.stops && self.stop_rule != StopRule::Consecutive
             || best.is_none_or(|b| key(candidate) > key(b))
     }
 

@@ -36,7 +36,7 @@ use crate::expert::Expert;
 use crate::model::Model;
 use crate::optim::ResumableAdamW;
 use crate::resume::Tensors;
-use crate::stopping::Verdict;
+use crate::stopping::{Judged, Verdict};
 use checkpoint::State;
 use worker::{Shared, worker_loop};
 
@@ -51,11 +51,13 @@ pub struct ChoreoResult {
     pub evaluations: Vec<(usize, f64)>,
     /// The evaluation of the arbiter that ships (none without periodic evaluations).
     pub evidence: Option<Verdict>,
+    /// Confirmations of passes spent ([`StopRule::Confirmed`]).
+    pub confirmations: usize,
 }
 
 /// Evaluates the current model deterministically and judges it by
-/// [`A3cConfig::stopping_rule`].
-pub type EvalHook<'a> = &'a (dyn Fn(&Model) -> Result<Verdict> + Sync);
+/// [`A3cConfig::stopping_rule`], given the confirmations the run has spent.
+pub type EvalHook<'a> = &'a (dyn Fn(&Model, usize) -> Result<Judged> + Sync);
 
 /// Writes a resume checkpoint from the choreographer's progress and tensors (optimiser
 /// moments, best arbiter); the model's weights are read by the hook itself.
@@ -163,5 +165,6 @@ pub fn train(
         updates_per_worker: record.updates_per_worker,
         evaluations,
         evidence: record.best_evidence,
+        confirmations: record.confirmations,
     })
 }

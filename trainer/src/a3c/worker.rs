@@ -164,9 +164,11 @@ fn periodic(
     // checkpoint is one consistent state.
     let optimiser = shared.optimiser.lock()?;
     if let Some(eval) = eval {
-        let verdict = eval(shared.model)?;
-        let success = verdict.evidence.rate();
+        let spent = shared.progress.lock()?.record.confirmations;
+        let judged = eval(shared.model, spent)?;
+        let (verdict, success) = (judged.verdict(), judged.screen.evidence.rate());
         let mut progress = shared.progress.lock()?;
+        progress.record.confirmations += usize::from(judged.confirmation.is_some());
         if config.improves(&verdict, progress.record.best_evidence.as_ref()) {
             let copies = shared
                 .model

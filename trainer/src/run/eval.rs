@@ -15,7 +15,7 @@ use crate::error::Result;
 use crate::evaluate::{EvalReport, Evaluation, Sequencing};
 use crate::expert::Expert;
 use crate::model::{Model, OBS_CLIP};
-use crate::stopping::{StoppingRule, Verdict};
+use crate::stopping::{Judged, StoppingRule, Verdict};
 
 /// The blob metadata of a model of `kind` trained by `config`.
 pub fn meta(config: &RunConfig, kind: ModelKind) -> Meta {
@@ -120,22 +120,83 @@ impl Evaluator<'_> {
         Ok(self.run(&blob, sequencing, episodes)?.success_rate)
     }
 
+    /// Confirmation `k` of a pass of `rule` by `blob` ([`StoppingRule::confirmation`]):
+    /// fresh evaluation episodes, in consecutive blocks after the `screen` stopping
+    /// episodes, so no two confirmations and no periodic evaluation share one. With
+    /// `give_up` it ends at the first failure that decides it; without, it runs in full,
+    /// as a measurement.
+    ///
+    /// # Errors
+    /// As [`Evaluator::evidence`].
+    pub fn confirmation(
+        &self,
+        blob: &[u8],
+        sequencing: Sequencing,
+        rule: &StoppingRule,
+        screen: usize,
+        k: usize,
+        give_up: bool,
+    ) -> Result<Verdict> {
+        let first = self.config.evidence_offset + screen;
+        let (offset, episodes) = rule.confirmation_episodes(first, k)?;
+        let confirm = rule.confirmation(k)?;
+        let allowed = match give_up {
+            true => confirm.allowed_failures(episodes)?,
+            false => None,
+        };
+        let report = self.run_at(blob, sequencing, episodes, offset, allowed)?;
+        Ok(confirm.judge(report.successes(), report.episodes)?)
+    }
+
+    /// `rule`'s evidence on the stopping episodes ([`Evaluator::evidence`]) and, when it
+    /// passes, confirmation `k` of the pass.
+    ///
+    /// # Errors
+    /// As [`Evaluator::evidence`].
+    pub fn confirmed_evidence(
+        &self,
+        blob: &[u8],
+        sequencing: Sequencing,
+        rule: &StoppingRule,
+        episodes: usize,
+        k: usize,
+    ) -> Result<Judged> {
+        let screen = self.evidence(blob, sequencing, rule, episodes)?;
+        let confirmation = match screen.stops {
+            true => Some(self.confirmation(blob, sequencing, rule, episodes, k, true)?),
+            false => None,
+        };
+        Ok(Judged {
+            screen,
+            confirmation,
+        })
+    }
+
     /// The periodic evaluation of `model` with its arbiter deciding, judged by the
-    /// choreographer's stopping rule. Under [`StopRule::LowerBound`] it may end early
+    /// choreographer's stopping rule (`confirmations`: how many the run has spent).
+    /// Under [`StopRule::Confirmed`] and [`StopRule::LowerBound`] it may end early
     /// ([`Evaluator::evidence`]); under [`StopRule::Consecutive`] it runs in full.
     ///
     /// # Errors
     /// As [`Evaluator::evidence`].
-    pub fn deployed(&self, model: &Model) -> Result<Verdict> {
+    pub fn deployed(&self, model: &Model, confirmations: usize) -> Result<Judged> {
         let (_, blob) = self.blob(model, ModelKind::Deployed, Precision::F32)?;
         let episodes = self.config.periodic_eval_episodes;
         let rule = self.config.a3c.stopping_rule()?;
+        let arbiter = Sequencing::Arbiter;
         match self.config.a3c.stop_rule {
-            StopRule::LowerBound => self.evidence(&blob, Sequencing::Arbiter, &rule, episodes),
+            StopRule::Confirmed => {
+                self.confirmed_evidence(&blob, arbiter, &rule, episodes, confirmations)
+            }
+            StopRule::LowerBound => Ok(Judged::unconfirmed(
+                self.evidence(&blob, arbiter, &rule, episodes)?,
+            )),
             StopRule::Consecutive => {
                 let offset = self.config.evidence_offset;
-                let report = self.run_at(&blob, Sequencing::Arbiter, episodes, offset, None)?;
-                Ok(rule.judge(report.successes(), report.episodes)?)
+                let report = self.run_at(&blob, arbiter, episodes, offset, None)?;
+                Ok(Judged::unconfirmed(
+                    rule.judge(report.successes(), report.episodes)?,
+                ))
             }
         }
     }

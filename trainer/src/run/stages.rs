@@ -9,7 +9,7 @@ use policy_core::arch::ModelKind;
 
 use super::eval::Evaluator;
 use super::record::{self, RunSnapshot};
-use crate::a3c::{self, A3cHooks, A3cSetup, ChoreoProgress, ChoreoResult};
+use crate::a3c::{self, A3cHooks, A3cSetup, ChoreoProgress, ChoreoResult, StopRule};
 use crate::bc::{BcHooks, BcSetup, BcTrainer, PIPELINE, StageResult};
 use crate::error::{Result, TrainError};
 use crate::evaluate::{EvalReport, Sequencing};
@@ -129,7 +129,7 @@ pub fn choreographer(
     a3c_config.reward = config.reward;
     let bc_progress = bc.progress(None);
     let bc_tensors = bc.dataset_tensors()?;
-    let periodic = |model: &_| eval.deployed(model);
+    let periodic = |model: &_, confirmations| eval.deployed(model, confirmations);
     let model = &bc.model;
     let checkpoint = |progress: &ChoreoProgress, mut tensors: Tensors| {
         tensors.extend(model.named_tensors()?);
@@ -147,7 +147,7 @@ pub fn choreographer(
         profile: config.train_profile.clone(),
     };
     let resume = snapshot.and_then(|s| s.progress.choreo.as_ref().map(|c| (c, &s.tensors)));
-    a3c::train(
+    let mut result = a3c::train(
         &setup,
         model,
         &A3cHooks {
@@ -157,7 +157,19 @@ pub fn choreographer(
             checkpoint: Some(&checkpoint),
         },
         resume,
-    )
+    )?;
+    // Without a confirmed stop, the arbiter shipped was chosen among evaluations of the
+    // same stopping episodes: its evidence is a fresh measurement instead.
+    let unconfirmed = result.evidence.filter(|v| !v.stops);
+    if a3c_config.stop_rule == StopRule::Confirmed && unconfirmed.is_some() {
+        let (_, blob) = eval.blob(model, ModelKind::Deployed, Precision::F32)?;
+        let rule = a3c_config.stopping_rule()?;
+        let screen = config.periodic_eval_episodes;
+        let k = result.confirmations;
+        let sequencing = Sequencing::Arbiter;
+        result.evidence = Some(eval.confirmation(&blob, sequencing, &rule, screen, k, false)?);
+    }
+    Ok(result)
 }
 
 /// What ships and how it did: the final checkpoint, both blobs, and their evaluations.
