@@ -12,6 +12,7 @@ use crate::env::{
     FetchEnv, InitialConditions, MAX_EPISODE_STEPS, Observation, RewardKind, Step, Task,
 };
 use crate::error::SimError;
+use crate::estimator::{Estimator, EstimatorConfig};
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 use crate::scene::Scene;
 
@@ -194,6 +195,9 @@ pub struct Conditions {
     pub profile: Profile,
     pub perturbation: Perturbation,
     sensor: Sensor,
+    /// The controller's estimator, when the profile puts one in front of it (built for
+    /// the episode's task in [`Conditions::begin`]).
+    estimator: Option<Estimator>,
 }
 
 impl Conditions {
@@ -203,6 +207,7 @@ impl Conditions {
             profile,
             perturbation,
             sensor,
+            estimator: None,
         }
     }
 
@@ -227,13 +232,35 @@ impl Conditions {
             MAX_EPISODE_STEPS
         });
         self.sensor.begin_episode(seed);
+        self.estimator = self.profile.estimator.then(|| {
+            let gripper_yaw = env.task() == Task::Rotated;
+            let yaw_period = env.object().yaw_period();
+            Estimator::new(EstimatorConfig::for_profile(
+                &self.profile,
+                yaw_period,
+                gripper_yaw,
+            ))
+        });
         Ok(knocker)
     }
 
-    /// What the sensors report of `observation` at this step.
+    /// What the policy is given of `observation` at this step: the sensor's report, or
+    /// the estimator's estimate from it.
     pub(crate) fn sense(&mut self, observation: &Observation) -> [f32; POLICY_INPUT_LEN] {
-        self.sensor
-            .observe(&observation.observation, &observation.desired_goal)
+        let report = self
+            .sensor
+            .observe(&observation.observation, &observation.desired_goal);
+        match &mut self.estimator {
+            Some(estimator) => estimator.estimate(&report),
+            None => report,
+        }
+    }
+
+    /// Tells the estimator (if any) the policy action sent this step.
+    pub(crate) fn commanded(&mut self, action: &[f32; POLICY_ACTION_LEN]) {
+        if let Some(estimator) = &mut self.estimator {
+            estimator.commanded(action);
+        }
     }
 }
 
@@ -351,6 +378,7 @@ pub fn drive_episode_in<A: Agent + ?Sized>(
         let truth = observation.policy_input();
         let input = conditions.sense(&observation);
         let action = agent.act_seeing(&input, &truth)?;
+        conditions.commanded(&action);
         let action = env.task().from_policy_action(&action.map(f64::from));
         let timer = std::time::Instant::now();
         let mut step = env.step(&action)?;

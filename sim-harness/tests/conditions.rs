@@ -5,7 +5,14 @@
 mod common;
 
 use common::{env, rollout_bits};
-use sim_harness::conditions::{Dynamics, KnockPlan, Knocker, LIFT_HEIGHT_M, Profile};
+use sim_harness::conditions::{
+    Dynamics, KnockPlan, Knocker, LIFT_HEIGHT_M, Perturbation, Profile, UnknownProfile,
+};
+use sim_harness::estimator::{Estimated, EstimatorConfig};
+use sim_harness::layout::{
+    ACTION_GRIPPER, ACTION_YAW, OBJECT_REL_POS, OBJECT_YAW, POLICY_ACTION_LEN, POLICY_INPUT_LEN,
+};
+use sim_harness::rollout::{Conditions, Controller, run_episode_in};
 use sim_harness::{InitialConditions, Object, Task};
 
 /// Fingers closed, down to the table beside the block, then a sweep through it along +x
@@ -208,4 +215,55 @@ fn the_conditions_command_records_each_profile_and_refuses_unknown_names() {
     assert_eq!(rows[1]["profile"]["delay_steps"], 2);
     assert_eq!(rows[1]["perturbation"], "knock");
     assert_eq!(rows[1]["episodes"], 2);
+}
+
+/// Reaches for the block (and turns to its yaw) from whatever it is given, and keeps
+/// every input it was given.
+#[derive(Default)]
+struct Reacher {
+    inputs: Vec<[f32; POLICY_INPUT_LEN]>,
+}
+
+impl Controller for Reacher {
+    fn act(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_ACTION_LEN] {
+        self.inputs.push(*input);
+        let mut action = [0.0; POLICY_ACTION_LEN];
+        for (a, k) in action.iter_mut().zip(OBJECT_REL_POS) {
+            *a = (10.0 * input[k]).clamp(-1.0, 1.0);
+        }
+        action[ACTION_YAW] = input[OBJECT_YAW].clamp(-1.0, 1.0);
+        action[ACTION_GRIPPER] = 1.0;
+        action
+    }
+}
+
+#[test]
+fn a_profile_with_the_estimator_gives_the_controller_the_estimate_of_what_it_senses() {
+    let (task, object) = (Task::Rotated, Object::Cube);
+    let run = |profile: &Profile, wrap: bool| {
+        let mut env = env(task, object);
+        let mut conditions = Conditions::new(profile.clone(), Perturbation::None, object);
+        let config = EstimatorConfig::for_profile(profile, object.yaw_period(), true);
+        let mut wrapped = Estimated::new(config, Reacher::default());
+        let mut plain = Reacher::default();
+        let controller: &mut dyn Controller = if wrap { &mut wrapped } else { &mut plain };
+        let result = run_episode_in(&mut env, controller, 21, &mut conditions).expect("episode");
+        let inputs = if wrap { wrapped.inner.inputs } else { plain.inputs };
+        (result.first_success_step, result.steps, inputs)
+    };
+    let realistic = Profile::named("realistic+estimator").expect("a profile name");
+    assert!(realistic.estimator && !realistic.same_conditions(&Profile::realistic()));
+    // The same as the controller wrapped in the estimator under the plain profile ...
+    let behind = run(&realistic, false);
+    assert_eq!(behind, run(&Profile::realistic(), true));
+    // ... which is not what the sensor reports ...
+    assert_ne!(behind.2, run(&Profile::realistic(), false).2);
+    // ... and the identity when the sensor is exact and immediate.
+    let ideal = Profile::ideal().with_estimator();
+    assert_eq!(ideal.name, "ideal+estimator");
+    assert_eq!(run(&ideal, false), run(&Profile::ideal(), false));
+    assert_eq!(
+        Profile::named("noisy+estimator"),
+        Err(UnknownProfile("noisy+estimator".into()))
+    );
 }

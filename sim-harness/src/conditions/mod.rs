@@ -97,14 +97,20 @@ pub struct Profile {
     /// The policy acts on the observation this many control steps old (40 ms each).
     pub delay_steps: usize,
     pub dynamics: DynamicsRange,
+    /// The controller runs [`crate::estimator::Estimator`] (configured for this sensor and
+    /// delay) on what the sensor reports and acts on its estimate.
+    pub estimator: bool,
 }
 
 /// The profile names `--profile` / `--train-profile` accept.
 pub const PROFILE_NAMES: [&str; 3] = ["ideal", "realistic", "harsh"];
 
-/// A profile name that is not one of [`PROFILE_NAMES`].
+/// A profile name that is not one of [`PROFILE_NAMES`], with or without `+estimator`.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-#[error("unknown profile `{0}` (expected one of: ideal, realistic, harsh)")]
+#[error(
+    "unknown profile `{0}` (expected one of: ideal, realistic, harsh; `+estimator` after \
+     the name puts the estimator in front of the controller)"
+)]
 pub struct UnknownProfile(pub String);
 
 impl Profile {
@@ -115,6 +121,7 @@ impl Profile {
             sensor: SensorNoise::EXACT,
             delay_steps: 0,
             dynamics: DynamicsRange::NOMINAL,
+            estimator: false,
         }
     }
 
@@ -136,6 +143,7 @@ impl Profile {
                 object_mass: 0.3,
                 table_friction: 0.3,
             },
+            estimator: false,
         }
     }
 
@@ -149,14 +157,21 @@ impl Profile {
                 object_mass: 0.5,
                 table_friction: 0.5,
             },
+            estimator: false,
         }
     }
 
-    /// The profile called `name`.
+    /// The profile called `name`; `<name>+estimator` is that profile
+    /// [`Profile::with_estimator`].
     ///
     /// # Errors
     /// [`UnknownProfile`] for any other name.
     pub fn named(name: &str) -> Result<Profile, UnknownProfile> {
+        if let Some(base) = name.strip_suffix("+estimator") {
+            return Profile::named(base)
+                .map(|p| p.with_estimator())
+                .map_err(|_| UnknownProfile(name.to_string()));
+        }
         match name {
             "ideal" => Ok(Profile::ideal()),
             "realistic" => Ok(Profile::realistic()),
@@ -202,6 +217,20 @@ impl Profile {
             name: format!("{}/true-state", self.name),
             sensor: SensorNoise::EXACT,
             delay_steps: 0,
+            estimator: false,
+            ..self.clone()
+        }
+    }
+
+    /// This profile with the estimator in front of the controller; named
+    /// `<name>+estimator` unless it already had one.
+    pub fn with_estimator(&self) -> Profile {
+        Profile {
+            name: match self.estimator {
+                true => self.name.clone(),
+                false => format!("{}+estimator", self.name),
+            },
+            estimator: true,
             ..self.clone()
         }
     }
@@ -211,6 +240,7 @@ impl Profile {
         self.sensor == other.sensor
             && self.delay_steps == other.delay_steps
             && self.dynamics == other.dynamics
+            && self.estimator == other.estimator
     }
 
     /// True when the policy sees the true state at once and the dynamics are nominal.

@@ -151,6 +151,7 @@ pub fn replay_episode(
             return Err(RenderError::ReplayDiverged { seed, step: k });
         }
         on_state(env, k, &observation)?;
+        conditions.commanded(action);
         let action = env.task().from_policy_action(&action.map(f64::from));
         let mut step = env.step(&action)?;
         crate::rollout::knock_after(env, &mut knocker, &mut step);
