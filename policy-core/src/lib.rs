@@ -54,7 +54,9 @@
 pub mod arch;
 pub mod blob;
 mod crc32;
+pub mod estimator;
 pub mod kernels;
+pub mod layout;
 mod policy;
 
 pub use arch::{

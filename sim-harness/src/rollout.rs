@@ -12,7 +12,7 @@ use crate::env::{
     FetchEnv, InitialConditions, MAX_EPISODE_STEPS, Observation, RewardKind, Step, Task,
 };
 use crate::error::SimError;
-use crate::estimator::{Estimator, EstimatorConfig};
+use crate::estimator::{Estimator, for_profile};
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 use crate::scene::Scene;
 
@@ -235,11 +235,7 @@ impl Conditions {
         self.estimator = self.profile.estimator.then(|| {
             let gripper_yaw = env.task() == Task::Rotated;
             let yaw_period = env.object().yaw_period();
-            Estimator::new(EstimatorConfig::for_profile(
-                &self.profile,
-                yaw_period,
-                gripper_yaw,
-            ))
+            Estimator::new(for_profile(&self.profile, yaw_period, gripper_yaw))
         });
         Ok(knocker)
     }

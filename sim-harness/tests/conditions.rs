@@ -8,7 +8,7 @@ use common::{env, rollout_bits};
 use sim_harness::conditions::{
     Dynamics, KnockPlan, Knocker, LIFT_HEIGHT_M, Perturbation, Profile, UnknownProfile,
 };
-use sim_harness::estimator::{Estimated, EstimatorConfig};
+use sim_harness::estimator::{Estimated, for_profile};
 use sim_harness::layout::{
     ACTION_GRIPPER, ACTION_YAW, OBJECT_REL_POS, OBJECT_YAW, POLICY_ACTION_LEN, POLICY_INPUT_LEN,
 };
@@ -243,12 +243,16 @@ fn a_profile_with_the_estimator_gives_the_controller_the_estimate_of_what_it_sen
     let run = |profile: &Profile, wrap: bool| {
         let mut env = env(task, object);
         let mut conditions = Conditions::new(profile.clone(), Perturbation::None, object);
-        let config = EstimatorConfig::for_profile(profile, object.yaw_period(), true);
+        let config = for_profile(profile, object.yaw_period(), true);
         let mut wrapped = Estimated::new(config, Reacher::default());
         let mut plain = Reacher::default();
         let controller: &mut dyn Controller = if wrap { &mut wrapped } else { &mut plain };
         let result = run_episode_in(&mut env, controller, 21, &mut conditions).expect("episode");
-        let inputs = if wrap { wrapped.inner.inputs } else { plain.inputs };
+        let inputs = if wrap {
+            wrapped.inner.inputs
+        } else {
+            plain.inputs
+        };
         (result.first_success_step, result.steps, inputs)
     };
     let realistic = Profile::named("realistic+estimator").expect("a profile name");

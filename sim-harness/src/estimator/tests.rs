@@ -4,7 +4,7 @@
 
 use super::*;
 use crate::conditions::{Profile, Sensor};
-use crate::layout::{GOAL_LEN, OBS_LEN};
+use crate::layout::*;
 use std::f64::consts::FRAC_PI_2;
 
 const PERIOD: f64 = FRAC_PI_2;
@@ -81,7 +81,7 @@ fn realistic_without_bias() -> Profile {
 
 #[test]
 fn under_ideal_it_is_the_identity_bit_for_bit() {
-    let config = EstimatorConfig::for_profile(&Profile::ideal(), PERIOD, true);
+    let config = for_profile(&Profile::ideal(), PERIOD, true);
     assert!(config.is_identity());
     let mut e = Estimator::new(config);
     let before = e.clone();
@@ -99,7 +99,7 @@ fn latency_is_compensated_exactly_when_the_motion_model_holds() {
     for delay in [1, 2, 3] {
         let mut profile = Profile::ideal();
         profile.delay_steps = delay;
-        let config = EstimatorConfig::for_profile(&profile, PERIOD, true);
+        let config = for_profile(&profile, PERIOD, true);
         let mut world = ModelWorld::new(config);
         let mut sensor = Sensor::new(&profile, PERIOD);
         sensor.begin_episode(1);
@@ -136,7 +136,7 @@ fn latency_is_compensated_exactly_when_the_motion_model_holds() {
 /// position (one coordinate) and the relative yaw, over steps `from..40` of `episodes`
 /// episodes with a still gripper over a still block.
 fn still_block_errors(profile: &Profile, episodes: u64, from: usize) -> [Vec<f64>; 4] {
-    let config = EstimatorConfig::for_profile(profile, PERIOD, true);
+    let config = for_profile(profile, PERIOD, true);
     let world = ModelWorld::new(config);
     let truth = crate::layout::policy_input(&world.truth(), &GOAL);
     let mut sensor = Sensor::new(profile, PERIOD);
@@ -212,7 +212,7 @@ fn the_calibration_bias_passes_through() {
 #[test]
 fn a_knock_restarts_the_block_estimate_at_once() {
     let profile = realistic_without_bias();
-    let config = EstimatorConfig::for_profile(&profile, PERIOD, true);
+    let config = for_profile(&profile, PERIOD, true);
     let mut world = ModelWorld::new(config);
     let mut sensor = Sensor::new(&profile, PERIOD);
     sensor.begin_episode(9);
@@ -254,7 +254,7 @@ fn episode(e: &mut Estimator, seed: u64, n: usize) -> Vec<[f32; POLICY_INPUT_LEN
 
 #[test]
 fn it_is_deterministic_and_resets_per_episode() {
-    let config = EstimatorConfig::for_profile(&Profile::realistic(), PERIOD, true);
+    let config = for_profile(&Profile::realistic(), PERIOD, true);
     let fresh = |seed| episode(&mut Estimator::new(config), seed, 30);
     assert_eq!(fresh(4), fresh(4));
     let mut reused = Estimator::new(config);
@@ -267,7 +267,7 @@ fn it_is_deterministic_and_resets_per_episode() {
 
 #[test]
 fn non_finite_inputs_and_actions_do_not_poison_the_state() {
-    let config = EstimatorConfig::for_profile(&Profile::realistic(), PERIOD, true);
+    let config = for_profile(&Profile::realistic(), PERIOD, true);
     let mut e = Estimator::new(config);
     let good = episode(&mut e.clone(), 5, 10);
     episode(&mut e, 5, 10);

@@ -25,7 +25,7 @@ use policy_core::Policy;
 use policy_core::arch::{Head, ModelKind};
 use serde::Serialize;
 use sim_harness::conditions::{Perturbation, Profile};
-use sim_harness::estimator::{Estimated, EstimatorConfig};
+use sim_harness::estimator::{Estimated, EstimatorConfig, for_profile};
 use sim_harness::rollout::{Conditions, EpisodeResult, PolicyController, Sequencing};
 use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Scene, Task};
@@ -414,7 +414,7 @@ fn episodes(
 
 /// The estimator for `profile` on the bench's task and object.
 fn estimator_for(c: &RobustnessConfig, profile: &Profile) -> EstimatorConfig {
-    EstimatorConfig::for_profile(profile, c.object.yaw_period(), c.task == Task::Rotated)
+    for_profile(profile, c.object.yaw_period(), c.task == Task::Rotated)
 }
 
 /// The bench's episodes under `conditions`, one controller per thread from `make`.
