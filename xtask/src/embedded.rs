@@ -9,7 +9,14 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// Debian packages that provide the embedded toolchain.
-pub const PACKAGES: [&str; 4] = ["rustc-web", "rust-web-src", "lld", "qemu-system-arm"];
+/// (`rustc-web` does not include `/usr/bin/cargo`; `cargo-web` does.)
+pub const PACKAGES: [&str; 5] = [
+    "rustc-web",
+    "cargo-web",
+    "rust-web-src",
+    "lld",
+    "qemu-system-arm",
+];
 const SYSTEM_RUSTC: &str = "/usr/bin/rustc";
 const SYSTEM_CARGO: &str = "/usr/bin/cargo";
 const RUST_SRC: &str = "/usr/lib/rustlib/src/rust/library/core/Cargo.toml";
@@ -112,10 +119,11 @@ fn first_line(program: &str, args: &[&str]) -> Option<String> {
 /// What is missing of the embedded toolchain.
 fn missing() -> Vec<&'static str> {
     let mut missing = Vec::new();
-    if first_line(SYSTEM_RUSTC, &["--version"]).is_none()
-        || first_line(SYSTEM_CARGO, &["--version"]).is_none()
-    {
+    if first_line(SYSTEM_RUSTC, &["--version"]).is_none() {
         missing.push("rustc-web");
+    }
+    if first_line(SYSTEM_CARGO, &["--version"]).is_none() {
+        missing.push("cargo-web");
     }
     if !Path::new(RUST_SRC).is_file() {
         missing.push("rust-web-src");
