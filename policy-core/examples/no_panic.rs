@@ -9,9 +9,11 @@
 //!   cargo run -p policy-core --release --features check-no-panic --example no_panic
 //! ```
 //!
-//! A link error naming `step_f32`/`step_int8`/… means a panic path was introduced.
+//! A link error naming `step_f32`/`step_int8`/… means a panic path was introduced. The
+//! state estimator that may run in front of the policy is held to the same.
 
 use no_panic::no_panic;
+use policy_core::estimator::{Estimator, EstimatorConfig};
 use policy_core::{ACTION_DIM, Head, HeadOut, OBS_DIM, Policy, PolicyState, StepError, StepOut};
 
 #[no_panic]
@@ -48,6 +50,44 @@ fn safe(s: &PolicyState) -> [f32; ACTION_DIM] {
     s.safe_action()
 }
 
+#[no_panic]
+#[inline(never)]
+fn estimate(e: &mut Estimator, obs: &[f32; OBS_DIM]) -> [f32; OBS_DIM] {
+    e.estimate(obs)
+}
+
+#[no_panic]
+#[inline(never)]
+fn commanded(e: &mut Estimator, action: &[f32; ACTION_DIM]) {
+    e.commanded(action)
+}
+
+/// An estimator as a controller behind a noisy, one-step-late camera would configure it.
+fn estimator() -> Estimator {
+    Estimator::new(EstimatorConfig {
+        delay_steps: 1,
+        object_pos_m: 0.005,
+        object_yaw_rad: 0.05,
+        grip_pos_m: 0.001,
+        yaw_period: core::f32::consts::FRAC_PI_2,
+        gripper_yaw: true,
+        pos_gain: 0.63,
+        pos_step: 0.05,
+        yaw_step: 0.2,
+        yaw_limit: 1.5,
+        yaw_lag: 0.5,
+        still_pos_m: 0.0005,
+        still_yaw_rad: 0.005,
+        held_pos_m: 0.001,
+        held_yaw_rad: 0.026,
+        reckon_pos_m: 0.003,
+        gate_sigmas: 5.0,
+        held_width: 0.058,
+        held_xy_m: 0.02,
+        held_z_m: 0.03,
+    })
+}
+
 fn main() {
     for blob in [
         &include_bytes!("../tests/data/deployed-int8.blob")[..],
@@ -57,14 +97,17 @@ fn main() {
     ] {
         let p = Policy::from_blob(std::hint::black_box(blob)).expect("golden blob");
         let mut s = PolicyState::new();
+        let mut e = estimator();
         let mut obs = [0.0f32; OBS_DIM];
         let mut sum = 0.0;
         for k in 0..100 {
             obs[k % OBS_DIM] = (k as f32 * 0.37).sin();
-            let a = match step(&p, &mut s, &obs) {
+            let seen = estimate(&mut e, std::hint::black_box(&obs));
+            let a = match step(&p, &mut s, &seen) {
                 Ok(o) => o.action,
                 Err(_) => safe(&s),
             };
+            commanded(&mut e, &a);
             sum += a[0];
             let _ = step_with_noise(&p, &mut s, &obs, &[0.1; ACTION_DIM]);
             let _ = head_action(&p, Head::EndToEnd, &obs, None);
