@@ -7,7 +7,10 @@
 //! one `SMLAD`. The activations are packed to match once per call (`x0, x2` and `x1, x3`
 //! per group of four, [`pack`]), and four rows share each packed activation load.
 //! Per four columns and four rows: 4 weight loads, 1 activation load pair, 8 `SXTB16`,
-//! 8 `SMLAD`.
+//! 8 `SMLAD`, and nothing else: the groups of a row are written out, not looped over
+//! ([`dot4`]), so there is no index or loop test, and every load has a constant offset.
+//! Each width of the network (28, 32, 128) is its own instance with its exact number of
+//! groups.
 //!
 //! Why `asm!`, and so why this one module allows `unsafe`: stable Rust has no `SXTB16` or
 //! `SMLAD` intrinsic (`core::arch::arm`'s DSP intrinsics are unstable and lack `SXTB16`),
@@ -31,12 +34,12 @@
 #![allow(unsafe_code)]
 
 use core::arch::asm;
+use core::sync::atomic::{Ordering, compiler_fence};
 
 use super::{Le32, QuantAct, finish_row};
 
-/// Widest input the packed scratch holds (`arch::FEATURE_DIM`).
+/// Widest input the kernel takes (`arch::FEATURE_DIM`).
 pub const MAX_COLS: usize = 128;
-const MAX_GROUPS: usize = MAX_COLS / 4;
 /// Rows computed together, sharing each activation load.
 const ROWS: usize = 4;
 
@@ -70,10 +73,10 @@ fn mac4(acc: i32, w: u32, even: u32, odd: u32) -> i32 {
 }
 
 /// Activations of each group of four columns as the two words `SMLAD` pairs with the
-/// `SXTB16` halves of a weight word: `[x0 | x2 << 16, x1 | x3 << 16]`. Groups past
-/// `C / 4` are zero.
+/// `SXTB16` halves of a weight word: `[x0 | x2 << 16, x1 | x3 << 16]`, for the `G` groups
+/// of a row (`G = C / 4`; groups past the input are zero, which the callers rule out).
 #[inline(always)]
-fn pack<const C: usize>(q: &[i16; C]) -> [[u32; 2]; MAX_GROUPS] {
+fn pack<const C: usize, const G: usize>(q: &[i16; C]) -> [[u32; 2]; G] {
     let lane = |v: i16| u32::from(v as u16);
     let groups = q.as_chunks::<4>().0;
     core::array::from_fn(|g| {
@@ -84,28 +87,35 @@ fn pack<const C: usize>(q: &[i16; C]) -> [[u32; 2]; MAX_GROUPS] {
 }
 
 /// Exact integer dot products of four rows with the packed activations, one group of four
-/// columns per iteration. Written out (accumulators and weight words by name, no array
-/// indexed by a loop variable) so that the accumulators stay in registers at every
-/// optimisation level, `opt-level = "s"` included, without relying on loop unrolling;
-/// the four rows are `C` bytes apart, so one address per group serves them all. (Two
-/// groups per iteration need more registers than the core has and spill: slower.)
+/// columns of the four rows per step, every step written out: with no loop there is no
+/// index, each load has a constant offset from the rows' address or the stack pointer, and
+/// the accumulators stay in registers at every optimisation level, `opt-level = "s"`
+/// included (which unrolls nothing itself).
 #[inline(always)]
-fn dot4<const C: usize>(rows: &[[u8; C]; ROWS], xp: &[[u32; 2]; MAX_GROUPS]) -> [i32; ROWS] {
+fn dot4<const C: usize, const G: usize>(rows: &[[u8; C]; ROWS], xp: &[[u32; 2]; G]) -> [i32; ROWS] {
     let mut acc = [0; ROWS];
-    let mut g = 0;
-    while g < C / 4 {
-        acc = group4(acc, column(rows, g), packed(xp, g));
-        g += 1;
+    macro_rules! steps {
+        ($($g:literal)*) => {$(
+            if $g < G {
+                // Emits nothing: keeps the compiler from hoisting the loads of later groups
+                // above this one (to hide load latency), which runs out of registers and
+                // spills accumulators.
+                compiler_fence(Ordering::SeqCst);
+                acc = group4(acc, column(rows, $g), packed(xp, $g));
+            }
+        )*};
     }
+    steps!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 26 27 28 29 30 31);
+    const { assert!(MAX_COLS / 4 <= 32) };
     acc
 }
 
 /// The exact integer dot product of one row with the packed activations.
 #[inline(always)]
-fn dot1<const C: usize>(row: &[u8; C], xp: &[[u32; 2]; MAX_GROUPS]) -> i32 {
+fn dot1<const C: usize, const G: usize>(row: &[u8; C], xp: &[[u32; 2]; G]) -> i32 {
     let mut acc = 0;
     let mut g = 0;
-    while g < C / 4 {
+    while g < G {
         let [even, odd] = packed(xp, g);
         acc = mac4(acc, word(row, g), even, odd);
         g += 1;
@@ -144,12 +154,13 @@ fn word<const C: usize>(row: &[u8; C], g: usize) -> u32 {
 
 /// Packed activation words of group `g` (zeros past the end, ruled out as in [`word`]).
 #[inline(always)]
-fn packed(xp: &[[u32; 2]; MAX_GROUPS], g: usize) -> [u32; 2] {
+fn packed<const G: usize>(xp: &[[u32; 2]; G], g: usize) -> [u32; 2] {
     xp.get(g).copied().unwrap_or([0; 2])
 }
 
-/// [`super::matvec_i8`] with dual multiply-accumulates. Widths that are not a multiple of
-/// four or exceed [`MAX_COLS`] (none in `arch`) take the generic kernel.
+/// [`super::matvec_i8`] with dual multiply-accumulates. The widths of the network (`arch`:
+/// 28, 32 and 128 inputs) each get their exact group count, so the packed activations and
+/// every loop have the size of the layer; any other width takes the generic kernel.
 #[inline(always)]
 pub fn matvec_i8<const C: usize, const ADD: bool>(
     w: &[u8],
@@ -158,11 +169,28 @@ pub fn matvec_i8<const C: usize, const ADD: bool>(
     x: &QuantAct<C>,
     y: &mut [f32],
 ) {
-    if !C.is_multiple_of(4) || C > MAX_COLS {
+    match C {
+        28 => layer::<C, 7, ADD>(w, scale, b, x, y),
+        32 => layer::<C, 8, ADD>(w, scale, b, x, y),
+        MAX_COLS => layer::<C, { MAX_COLS / 4 }, ADD>(w, scale, b, x, y),
+        _ => super::matvec_i8_generic::<C, ADD>(w, scale, b, x, y),
+    }
+}
+
+/// [`matvec_i8`] for a width of `G` groups of four (`C = 4 G`, or the generic kernel).
+#[inline(always)]
+fn layer<const C: usize, const G: usize, const ADD: bool>(
+    w: &[u8],
+    scale: &[Le32],
+    b: &[Le32],
+    x: &QuantAct<C>,
+    y: &mut [f32],
+) {
+    if G * 4 != C || C > MAX_COLS {
         super::matvec_i8_generic::<C, ADD>(w, scale, b, x, y);
         return;
     }
-    let xp = pack(&x.q);
+    let xp = pack::<C, G>(&x.q);
     let rows = w.as_chunks::<C>().0;
     let n = rows.len().min(scale.len()).min(b.len()).min(y.len());
     let (Some(rows), Some(scale), Some(b), Some(y)) =
@@ -177,7 +205,7 @@ pub fn matvec_i8<const C: usize, const ADD: bool>(
     for (((r, s), b), y) in rq.iter().zip(sq).zip(bq).zip(yq) {
         // By name, not by a loop over the four: at "s" such a loop is not unrolled and the
         // accumulators would go through the stack.
-        let [a0, a1, a2, a3] = dot4::<C>(r, &xp);
+        let [a0, a1, a2, a3] = dot4::<C, G>(r, &xp);
         let ([s0, s1, s2, s3], [b0, b1, b2, b3], [y0, y1, y2, y3]) = (s, b, y);
         finish_row::<ADD>(a0, s0, b0, x.scale, y0);
         finish_row::<ADD>(a1, s1, b1, x.scale, y1);
@@ -185,7 +213,7 @@ pub fn matvec_i8<const C: usize, const ADD: bool>(
         finish_row::<ADD>(a3, s3, b3, x.scale, y3);
     }
     for (((r, s), b), y) in rr.iter().zip(sr).zip(br).zip(yr) {
-        let acc = dot1::<C>(r, &xp);
+        let acc = dot1::<C, G>(r, &xp);
         finish_row::<ADD>(acc, s, b, x.scale, y);
     }
 }
