@@ -125,25 +125,79 @@ impl<const C: usize> QuantAct<C> {
     /// [`QuantAct::new`] in place.
     #[inline(always)]
     pub fn set(&mut self, x: &[f32; C]) {
-        // `a > m` rather than `f32::max`: the same result (a NaN never compares greater,
-        // and `max` ignores NaN too), without `max`'s NaN handling, which costs Cortex-M4
-        // FPUs (no VMAXNM) several instructions per element.
-        let m = x.iter().fold(0.0f32, |m, v| {
-            let a = v.abs();
-            if a > m { a } else { m }
-        });
+        let m = max_abs(x);
         if m <= 0.0 || !m.is_finite() {
             *self = Self::ZERO;
             return;
         }
         let inv = ACT_Q_MAX / m;
-        for (d, &v) in self.q.iter_mut().zip(x) {
-            let t = v * inv;
-            // Round half away from zero; `as` saturates, so no value can wrap.
-            *d = (t + 0.5f32.copysign(t)) as i16;
+        // Four at a time, written out: `opt-level = "s"` (the board image) unrolls nothing,
+        // and the loop would cost as much as the arithmetic.
+        let (dq, dr) = self.q.as_chunks_mut::<4>();
+        let (xq, xr) = x.as_chunks::<4>();
+        for ([d0, d1, d2, d3], [x0, x1, x2, x3]) in dq.iter_mut().zip(xq) {
+            (*d0, *d1) = (quantise(*x0, inv), quantise(*x1, inv));
+            (*d2, *d3) = (quantise(*x2, inv), quantise(*x3, inv));
+        }
+        for (d, &v) in dr.iter_mut().zip(xr) {
+            *d = quantise(v, inv);
         }
         self.scale = m / ACT_Q_MAX;
     }
+}
+
+/// `max |x|` over `x`, from 0: the fold `m = if |v| > m { |v| } else { m }` in element
+/// order, four elements per iteration (the same comparisons in the same order).
+///
+/// `a > m` rather than `f32::max`: the same result (a NaN never compares greater, and `max`
+/// ignores NaN too), without `max`'s NaN handling, which costs Cortex-M4 FPUs (no VMAXNM)
+/// several instructions per element.
+#[inline(always)]
+fn max_abs<const C: usize>(x: &[f32; C]) -> f32 {
+    let up = |m: f32, v: f32| {
+        let a = v.abs();
+        if a > m { a } else { m }
+    };
+    let (xq, xr) = x.as_chunks::<4>();
+    let m = xq
+        .iter()
+        .fold(0.0f32, |m, &[a, b, c, d]| up(up(up(up(m, a), b), c), d));
+    xr.iter().fold(m, |m, &v| up(m, v))
+}
+
+/// One activation on the i16 grid: `v · inv` rounded half away from zero, saturated to
+/// the i16 range (NaN to 0).
+///
+/// `(r as i32).clamp(-32768, 32767) as i16` is `r as i16` for every f32 `r`: both round
+/// toward zero and saturate (a NaN gives 0), and clamping the i32 to the i16 range after
+/// saturating to the i32 range is saturating to the i16 range (checked for all 2³² values
+/// by `tests/quantiser.rs`). It is written so because on Cortex-M `as i32` is one `VCVT`
+/// (which saturates and maps NaN to 0 itself) and the clamp one `SSAT`, where `as i16`
+/// costs three compares.
+#[inline(always)]
+pub fn quantise(v: f32, inv: f32) -> i16 {
+    let t = v * inv;
+    let r = t + 0.5f32.copysign(t);
+    (r as i32).clamp(i16::MIN as i32, i16::MAX as i32) as i16
+}
+
+/// Whether every element is finite: `x.iter().all(|v| v.is_finite())`, without a compare
+/// and branch per element.
+///
+/// A float is infinite or NaN exactly when its exponent field `e = bits & 0x7f80_0000` is
+/// all ones, and `e + 2²³` reaches bit 31 exactly then (`e ≤ 0x7f80_0000`), so the OR of
+/// `e + 2²³` over `x` has bit 31 set exactly when some element is not finite (checked
+/// for all 2³² values by `tests/quantiser.rs`).
+#[inline(always)]
+pub fn all_finite(x: &[f32]) -> bool {
+    const EXP: u32 = 0x7f80_0000;
+    let flag = |v: &f32| (v.to_bits() & EXP) + (1 << 23);
+    let (xq, xr) = x.as_chunks::<4>();
+    let any = xq.iter().fold(0, |a, [p, q, r, s]| {
+        a | flag(p) | flag(q) | flag(r) | flag(s)
+    });
+    let any = xr.iter().fold(any, |a, v| a | flag(v));
+    any & (1 << 31) == 0
 }
 
 /// `y = W x + b` (or `y += W x + b` when `ADD`) with f32 weights, `W` row-major `[y.len()][C]`.

@@ -478,14 +478,14 @@ impl<'a> Policy<'a> {
             let mut n = [0.0f32; OBS_DIM];
             let clip = self.obs_clip;
             for (((d, &o), m), s) in n.iter_mut().zip(obs).zip(self.norm_mean).zip(self.norm_std) {
-                *d = ((o - le(m)) / le(s)).max(-clip).min(clip);
+                *d = clamp_clip((o - le(m)) / le(s), clip);
             }
             K::apply::<OBS_DIM, false>(l0, &K::act(&n), f);
         }
-        f.iter_mut().for_each(|v| *v = elu(*v));
+        elu_all(f);
         K::act_into(f, act);
         K::apply::<FEATURE_DIM, false>(l2, act, f);
-        f.iter_mut().for_each(|v| *v = elu(*v));
+        elu_all(f);
         K::act_into(f, act);
     }
 
@@ -663,9 +663,37 @@ fn squash(
     a
 }
 
-/// Index of the first non-finite element.
+/// `v.max(-clip).min(clip)` for a finite `clip > 0` (`from_blob` refuses any other), with
+/// compares instead of `max`/`min`, whose NaN handling costs a Cortex-M4 (no `VMAXNM`)
+/// some twenty instructions. The same value for every `v`: above `clip`, `clip`; below
+/// `-clip`, or NaN (which `max` replaces by `-clip`), `-clip`; otherwise `v` itself (no
+/// tie can pick a differently signed zero, since `±clip` are not zero).
 #[inline(always)]
+fn clamp_clip(v: f32, clip: f32) -> f32 {
+    let v = if v >= -clip { v } else { -clip };
+    if v > clip { clip } else { v }
+}
+
+/// [`elu`] on every element, four per iteration (`opt-level = "s"` unrolls nothing).
+#[inline(always)]
+fn elu_all<const C: usize>(f: &mut [f32; C]) {
+    let (fq, fr) = f.as_chunks_mut::<4>();
+    for [a, b, c, d] in fq {
+        (*a, *b, *c, *d) = (elu(*a), elu(*b), elu(*c), elu(*d));
+    }
+    for v in fr {
+        *v = elu(*v);
+    }
+}
+
+/// Index of the first non-finite element. [`kernels::all_finite`] first (cheaper on a
+/// Cortex-M), the search for the index only when it fails. Out of line: one copy for its
+/// eight callers.
+#[inline(never)]
 fn check_finite(x: &[f32]) -> Result<(), usize> {
+    if kernels::all_finite(x) {
+        return Ok(());
+    }
     match x.iter().position(|v| !v.is_finite()) {
         Some(i) => Err(i),
         None => Ok(()),
@@ -713,6 +741,48 @@ mod tests {
             s.push_str(part).unwrap();
         }
         s
+    }
+
+    #[test]
+    fn clamp_clip_is_max_then_min() {
+        // Every kind of value against clips of different sizes, and the neighbours of each
+        // clip: the same bits as `max(-clip).min(clip)`.
+        let tiny = f32::from_bits(1);
+        for clip in [tiny, 1e-30, 0.5, 1.0, 5.0, 10.0, 3.4e38, f32::MAX] {
+            let near = [
+                clip,
+                -clip,
+                f32::from_bits(clip.to_bits() + 1),
+                f32::from_bits(clip.to_bits() - 1),
+                -f32::from_bits(clip.to_bits() + 1),
+                -f32::from_bits(clip.to_bits() - 1),
+            ];
+            let others = [
+                0.0,
+                -0.0,
+                tiny,
+                -tiny,
+                1.0,
+                -1.0,
+                7.25,
+                -7.25,
+                f32::MAX,
+                f32::MIN,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::NAN,
+                -f32::NAN,
+            ];
+            for v in near.into_iter().chain(others) {
+                let want = v.max(-clip).min(clip);
+                assert_eq!(clamp_clip(v, clip).to_bits(), want.to_bits(), "{v} {clip}");
+            }
+            for i in 0..100_000u32 {
+                let v = f32::from_bits(i.wrapping_mul(0x9e37_79b9));
+                let want = v.max(-clip).min(clip);
+                assert_eq!(clamp_clip(v, clip).to_bits(), want.to_bits(), "{v} {clip}");
+            }
+        }
     }
 
     #[test]
