@@ -45,9 +45,9 @@ fn board(name: &str) -> Result<&'static Board, String> {
 /// # Errors
 /// Setup, a build or a test failed.
 pub fn test(root: &Path) -> Result<(), String> {
-    if !available() {
+    if !available(root) {
         eprintln!(
-            "xtask: warning: skipping the Cortex-M checks: run as root: apt-get install -y {}",
+            "xtask: warning: skipping the Cortex-M checks: run as root: apt-get update && apt-get install -y {}",
             PACKAGES.join(" ")
         );
         return Ok(());
@@ -116,13 +116,39 @@ fn first_line(program: &str, args: &[&str]) -> Option<String> {
     (out.status.success() && !line.is_empty()).then_some(line)
 }
 
-/// What is missing of the embedded toolchain.
-fn missing() -> Vec<&'static str> {
+/// `(major, minor)` of a `rustc 1.96.0 (…)` / `cargo 1.96.0 (…)` version line.
+fn version_of(line: &str) -> Option<(u32, u32)> {
+    let mut parts = line.split_whitespace().nth(1)?.split('.');
+    Some((parts.next()?.parse().ok()?, parts.next()?.parse().ok()?))
+}
+
+/// The workspace's `rust-version` (the oldest rustc that builds the board crate).
+fn rust_version(root: &Path) -> Result<(u32, u32), String> {
+    let path = root.join("Cargo.toml");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    text.lines()
+        .find_map(|l| l.trim().strip_prefix("rust-version = \""))
+        .and_then(|v| version_of(&format!("rustc {}", v.trim_end_matches('"'))))
+        .ok_or_else(|| format!("{} has no workspace rust-version", path.display()))
+}
+
+/// Whether `program --version` runs and is at least `min`.
+fn new_enough(program: &str, min: (u32, u32)) -> bool {
+    first_line(program, &["--version"])
+        .and_then(|l| version_of(&l))
+        .is_some_and(|v| v >= min)
+}
+
+/// What is missing of the embedded toolchain; the system rustc and cargo count as missing
+/// when older than `min` (an image whose package lists are stale installs an old
+/// `rustc-web`, which cannot build the workspace).
+fn missing(min: (u32, u32)) -> Vec<&'static str> {
     let mut missing = Vec::new();
-    if first_line(SYSTEM_RUSTC, &["--version"]).is_none() {
+    if !new_enough(SYSTEM_RUSTC, min) {
         missing.push("rustc-web");
     }
-    if first_line(SYSTEM_CARGO, &["--version"]).is_none() {
+    if !new_enough(SYSTEM_CARGO, min) {
         missing.push("cargo-web");
     }
     if !Path::new(RUST_SRC).is_file() {
@@ -162,24 +188,36 @@ fn apt(args: &[&str]) -> Result<(), String> {
 /// # Errors
 /// Packages missing and not installable, or the record cannot be written.
 pub fn setup(root: &Path) -> Result<(), String> {
-    let need = missing();
+    let min = rust_version(root)?;
+    let need = missing(min);
     if !need.is_empty() {
-        let line = format!("apt-get install -y {}", PACKAGES.join(" "));
+        let line = format!(
+            "apt-get update && apt-get install -y {}",
+            PACKAGES.join(" ")
+        );
         if !is_root() {
             return Err(format!(
-                "the Cortex-M toolchain is missing ({}); run as root: {line}",
+                "the Cortex-M toolchain (rustc {}.{} or newer) is missing or too old ({}); \
+                 run as root: {line}",
+                min.0,
+                min.1,
                 need.join(", ")
             ));
         }
+        // Update first: with stale package lists apt installs an old rustc-web.
+        apt(&["update", "-q"])?;
         let mut install = vec!["install", "-y", "--no-install-recommends"];
         install.extend(PACKAGES);
-        if apt(&install).is_err() {
-            apt(&["update", "-q"])?;
-            apt(&install)?;
-        }
-        let still = missing();
+        apt(&install)?;
+        let still = missing(min);
         if !still.is_empty() {
-            return Err(format!("still missing after {line}: {}", still.join(", ")));
+            return Err(format!(
+                "still missing or older than rustc {}.{} after {line}: {} (found: {})",
+                min.0,
+                min.1,
+                still.join(", "),
+                first_line(SYSTEM_RUSTC, &["--version"]).unwrap_or_else(|| "no rustc".into())
+            ));
         }
     }
     let version = |p: &str| first_line(p, &["--version"]).unwrap_or_default();
@@ -200,8 +238,8 @@ pub fn setup(root: &Path) -> Result<(), String> {
 }
 
 /// Whether the embedded toolchain is there or can be installed here.
-fn available() -> bool {
-    missing().is_empty() || is_root()
+fn available(root: &Path) -> bool {
+    is_root() || rust_version(root).is_ok_and(|min| missing(min).is_empty())
 }
 
 /// Where the images of `board` go: `target/embedded/<board><tag>.elf` (link image) and
@@ -382,4 +420,27 @@ pub fn sections(elf: &Path) -> Result<BTreeMap<String, u64>, String> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_old_system_rustc_is_told_apart_from_a_new_one() {
+        let old = "rustc 1.85.0 (4d91de4e4 2025-02-17) (built from a source tarball)";
+        assert_eq!(version_of(old), Some((1, 85)));
+        assert!(version_of(old) < Some((1, 95)));
+        assert_eq!(version_of("cargo 1.96.0"), Some((1, 96)));
+        assert_eq!(version_of("rustc"), None);
+        assert_eq!(version_of("rustc one.two"), None);
+    }
+
+    #[test]
+    fn the_minimum_is_the_workspace_rust_version() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let text = std::fs::read_to_string(root.join("Cargo.toml")).unwrap();
+        let (major, minor) = rust_version(&root).unwrap();
+        assert!(text.contains(&format!("rust-version = \"{major}.{minor}\"")));
+    }
 }
