@@ -6,6 +6,7 @@
 use std::hint::black_box;
 use std::mem::size_of;
 
+use policy_core::estimator::{Estimator, REALISTIC_CUBE};
 use policy_core::{Head, OBS_DIM, Policy, PolicyState, StepOut};
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/");
@@ -60,6 +61,7 @@ fn main() {
         size_of::<Policy<'static>>()
     );
     println!("size_of::<StepOut>()     = {} B", size_of::<StepOut>());
+    println!("size_of::<Estimator>()   = {} B", size_of::<Estimator>());
 
     for name in [
         "deployed-int8",
@@ -88,7 +90,7 @@ fn main() {
     }
 
     for name in ["deployed-int8", "deployed-f32"] {
-        let (baseline, step, noisy, load) = on_big_stack(move || {
+        let (baseline, step, noisy, load, estimated) = on_big_stack(move || {
             let blob: &'static [u8] = Box::leak(
                 std::fs::read(format!("{DATA}{name}.blob"))
                     .unwrap()
@@ -119,7 +121,18 @@ fn main() {
             let load = stack_used(&|| {
                 black_box(Policy::from_blob(black_box(blob)).ok());
             });
-            (baseline, step, noisy, load)
+            // A controller behind a noisy, late sensor: both states live as long as the
+            // loop, the estimate feeds the step, the action goes back to the estimator.
+            let estimated = stack_used(&|| {
+                let mut s = PolicyState::new();
+                let mut e = Estimator::new(REALISTIC_CUBE);
+                let seen = e.estimate(black_box(&obs));
+                if let Ok(out) = policy.step(black_box(&mut s), black_box(&seen)) {
+                    e.commanded(&out.action);
+                }
+                black_box(&e);
+            });
+            (baseline, step, noisy, load, estimated)
         });
         // The closures hold the state on the stack, so `step` includes the state itself.
         let step_net = step - baseline;
@@ -131,6 +144,10 @@ fn main() {
             noisy - baseline,
             load - baseline,
             if pass { "ok" } else { "EXCEEDED" }
+        );
+        println!(
+            "{name}: stack of estimate + step + commanded (both states on the stack included) {} B",
+            estimated - baseline
         );
     }
     if !ok {

@@ -13,7 +13,7 @@
 //! state estimator that may run in front of the policy is held to the same.
 
 use no_panic::no_panic;
-use policy_core::estimator::{Estimator, EstimatorConfig};
+use policy_core::estimator::{Estimator, REALISTIC_CUBE};
 use policy_core::{ACTION_DIM, Head, HeadOut, OBS_DIM, Policy, PolicyState, StepError, StepOut};
 
 #[no_panic]
@@ -62,32 +62,6 @@ fn commanded(e: &mut Estimator, action: &[f32; ACTION_DIM]) {
     e.commanded(action)
 }
 
-/// An estimator as a controller behind a noisy, one-step-late camera would configure it.
-fn estimator() -> Estimator {
-    Estimator::new(EstimatorConfig {
-        delay_steps: 1,
-        object_pos_m: 0.005,
-        object_yaw_rad: 0.05,
-        grip_pos_m: 0.001,
-        yaw_period: core::f32::consts::FRAC_PI_2,
-        gripper_yaw: true,
-        pos_gain: 0.63,
-        pos_step: 0.05,
-        yaw_step: 0.2,
-        yaw_limit: 1.5,
-        yaw_lag: 0.5,
-        still_pos_m: 0.0005,
-        still_yaw_rad: 0.005,
-        held_pos_m: 0.001,
-        held_yaw_rad: 0.026,
-        reckon_pos_m: 0.003,
-        gate_sigmas: 5.0,
-        held_width: 0.058,
-        held_xy_m: 0.02,
-        held_z_m: 0.03,
-    })
-}
-
 fn main() {
     for blob in [
         &include_bytes!("../tests/data/deployed-int8.blob")[..],
@@ -97,7 +71,7 @@ fn main() {
     ] {
         let p = Policy::from_blob(std::hint::black_box(blob)).expect("golden blob");
         let mut s = PolicyState::new();
-        let mut e = estimator();
+        let mut e = Estimator::new(REALISTIC_CUBE);
         let mut obs = [0.0f32; OBS_DIM];
         let mut sum = 0.0;
         for k in 0..100 {

@@ -90,6 +90,33 @@ pub struct EstimatorConfig {
     pub held_z_m: f32,
 }
 
+/// The configuration `sim_harness::estimator::for_profile` gives a controller behind the
+/// `realistic` profile's sensor on the rotated-cube task (per-step σ 5 mm, 3°, 1 mm; one
+/// step late), to f32 rounding (tested there): what the no-panic check and the footprint
+/// bench run, so that they measure the estimator as it is used.
+pub const REALISTIC_CUBE: EstimatorConfig = EstimatorConfig {
+    delay_steps: 1,
+    object_pos_m: 0.005,
+    object_yaw_rad: 0.052_359_88,
+    grip_pos_m: 0.001,
+    yaw_period: core::f32::consts::FRAC_PI_2,
+    gripper_yaw: true,
+    pos_gain: 0.63,
+    pos_step: 0.05,
+    yaw_step: 0.25,
+    yaw_limit: 0.75 * core::f32::consts::PI,
+    yaw_lag: 0.5,
+    still_pos_m: 0.0005,
+    still_yaw_rad: 0.005_235_988,
+    held_pos_m: 0.001,
+    held_yaw_rad: 0.026_179_94,
+    reckon_pos_m: 0.003,
+    gate_sigmas: 5.0,
+    held_width: 0.058,
+    held_xy_m: 0.02,
+    held_z_m: 0.03,
+};
+
 impl EstimatorConfig {
     /// The sensor is exact and immediate: the estimator passes inputs through.
     pub fn is_identity(&self) -> bool {

@@ -282,3 +282,39 @@ fn non_finite_inputs_and_actions_do_not_poison_the_state() {
         assert!(after[i].is_finite(), "index {i}");
     }
 }
+
+#[test]
+fn the_runtime_checks_run_the_realistic_configuration() {
+    // policy-core's no-panic check and footprint bench use REALISTIC_CUBE: it must be what
+    // the harness configures for `realistic` on the cube (to f32 rounding of the degrees).
+    let want = for_profile(&Profile::realistic(), PERIOD, true);
+    let got = policy_core::estimator::REALISTIC_CUBE;
+    assert_eq!(got.delay_steps, want.delay_steps);
+    assert_eq!(got.gripper_yaw, want.gripper_yaw);
+    let pairs = [
+        (got.object_pos_m, want.object_pos_m),
+        (got.object_yaw_rad, want.object_yaw_rad),
+        (got.grip_pos_m, want.grip_pos_m),
+        (got.yaw_period, want.yaw_period),
+        (got.pos_gain, want.pos_gain),
+        (got.pos_step, want.pos_step),
+        (got.yaw_step, want.yaw_step),
+        (got.yaw_limit, want.yaw_limit),
+        (got.yaw_lag, want.yaw_lag),
+        (got.still_pos_m, want.still_pos_m),
+        (got.still_yaw_rad, want.still_yaw_rad),
+        (got.held_pos_m, want.held_pos_m),
+        (got.held_yaw_rad, want.held_yaw_rad),
+        (got.reckon_pos_m, want.reckon_pos_m),
+        (got.gate_sigmas, want.gate_sigmas),
+        (got.held_width, want.held_width),
+        (got.held_xy_m, want.held_xy_m),
+        (got.held_z_m, want.held_z_m),
+    ];
+    for (i, (g, w)) in pairs.into_iter().enumerate() {
+        assert!(
+            (g - w).abs() <= 1e-6 * w.abs(),
+            "field {i}: {g} against {w}"
+        );
+    }
+}
