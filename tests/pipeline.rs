@@ -94,7 +94,16 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
         config.final_eval_episodes
     );
     assert_eq!(json["profile"]["name"], "ideal");
-    assert_eq!(json["choreographer_evidence"]["evidence"]["episodes"], 4);
+    // No periodic evaluation of 4 episodes can pass, so the choreographer spends its budget
+    // unconfirmed, and the arbiter it ships is measured once more, in full, on the fresh
+    // block its first confirmation would have taken.
+    let rule = config.a3c.stopping_rule().expect("stopping rule");
+    let (_, fresh) = rule.confirmation_episodes(0, 0).expect("confirmation size");
+    assert_eq!(json["choreographer_evidence"]["stops"], false, "{json}");
+    assert_eq!(
+        json["choreographer_evidence"]["evidence"]["episodes"],
+        fresh
+    );
 
     let checkpoint = export::Checkpoint::load(
         &dir.path().join("checkpoints/policy.safetensors"),
