@@ -47,8 +47,8 @@ fn board(name: &str) -> Result<&'static Board, String> {
 pub fn test(root: &Path) -> Result<(), String> {
     if !available(root) {
         eprintln!(
-            "xtask: warning: skipping the Cortex-M checks: run as root: apt-get update && apt-get install -y {}",
-            PACKAGES.join(" ")
+            "xtask: warning: skipping the Cortex-M checks: run as root: {}",
+            install_line()
         );
         return Ok(());
     }
@@ -133,6 +133,14 @@ fn rust_version(root: &Path) -> Result<(u32, u32), String> {
         .ok_or_else(|| format!("{} has no workspace rust-version", path.display()))
 }
 
+/// The commands that install the toolchain, for a user who is not root.
+fn install_line() -> String {
+    format!(
+        "apt-get update && apt-get install -y {}",
+        PACKAGES.join(" ")
+    )
+}
+
 /// Whether `program --version` runs and is at least `min`.
 fn new_enough(program: &str, min: (u32, u32)) -> bool {
     first_line(program, &["--version"])
@@ -191,10 +199,7 @@ pub fn setup(root: &Path) -> Result<(), String> {
     let min = rust_version(root)?;
     let need = missing(min);
     if !need.is_empty() {
-        let line = format!(
-            "apt-get update && apt-get install -y {}",
-            PACKAGES.join(" ")
-        );
+        let line = install_line();
         if !is_root() {
             return Err(format!(
                 "the Cortex-M toolchain (rustc {}.{} or newer) is missing or too old ({}); \
