@@ -26,7 +26,11 @@
 //!   as finite differences of consecutive estimates (what the sensor's noisy finite
 //!   differences become). Finger widths, roll, pitch and the goal pass through.
 //!
-//! Under an exact, immediate sensor (`ideal`) the estimator is the identity, bit for bit.
+//! Its output has the same form whatever the sensor: under an exact, immediate one
+//! (`ideal`) the positions and yaw come out as they went in (to f32 rounding) and the
+//! velocities are still finite differences of consecutive estimates. A policy trained
+//! behind the estimator thus never sees the simulator's own velocities, which differ from
+//! finite differences (passing them through under `ideal` had cost a trained policy 8.5 pp).
 //!
 //! Part of the runtime: `f32`, fixed-size arrays, no allocation, no panics (non-finite
 //! inputs are not folded into the state), and [`Estimator`]'s state is [`STATE_BYTES`]
@@ -116,16 +120,6 @@ pub const REALISTIC_CUBE: EstimatorConfig = EstimatorConfig {
     held_xy_m: 0.02,
     held_z_m: 0.03,
 };
-
-impl EstimatorConfig {
-    /// The sensor is exact and immediate: the estimator passes inputs through.
-    pub fn is_identity(&self) -> bool {
-        self.delay_steps == 0
-            && self.object_pos_m == 0.0
-            && self.object_yaw_rad == 0.0
-            && self.grip_pos_m == 0.0
-    }
-}
 
 /// One coordinate's estimate and variance; `None` until the first measurement.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -251,9 +245,6 @@ impl Estimator {
 
     /// The improved policy input for the input received this step.
     pub fn estimate(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_INPUT_LEN] {
-        if self.config.is_identity() {
-            return *input;
-        }
         let c = self.config;
         let age = self.age();
         let moved: [f32; 3] = core::array::from_fn(|k| self.reckoned[0][k] - self.reckoned[age][k]);
@@ -336,9 +327,6 @@ impl Estimator {
     /// Records the action sent this step: the dead reckoning and the filters' prediction
     /// advance one control step.
     pub fn commanded(&mut self, action: &[f32; POLICY_ACTION_LEN]) {
-        if self.config.is_identity() {
-            return;
-        }
         let c = self.config;
         let unit = |v: f32| {
             if v.is_finite() {

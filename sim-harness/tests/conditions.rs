@@ -10,7 +10,8 @@ use sim_harness::conditions::{
 };
 use sim_harness::estimator::{Estimated, for_profile};
 use sim_harness::layout::{
-    ACTION_GRIPPER, ACTION_YAW, OBJECT_REL_POS, OBJECT_YAW, POLICY_ACTION_LEN, POLICY_INPUT_LEN,
+    self, ACTION_GRIPPER, ACTION_YAW, OBJECT_REL_POS, OBJECT_YAW, POLICY_ACTION_LEN,
+    POLICY_INPUT_LEN,
 };
 use sim_harness::rollout::{Conditions, Controller, run_episode_in};
 use sim_harness::{InitialConditions, Object, Task};
@@ -262,10 +263,23 @@ fn a_profile_with_the_estimator_gives_the_controller_the_estimate_of_what_it_sen
     assert_eq!(behind, run(&Profile::realistic(), true));
     // ... which is not what the sensor reports ...
     assert_ne!(behind.2, run(&Profile::realistic(), false).2);
-    // ... and the identity when the sensor is exact and immediate.
+    // ... and, when the sensor is exact and immediate, the sensor's positions with
+    // velocities of the estimator's own (finite differences), so the episode goes as it
+    // would without it while the velocity entries do not.
     let ideal = Profile::ideal().with_estimator();
     assert_eq!(ideal.name, "ideal+estimator");
-    assert_eq!(run(&ideal, false), run(&Profile::ideal(), false));
+    let (behind, plain) = (run(&ideal, false), run(&Profile::ideal(), false));
+    assert_eq!((behind.0, behind.1), (plain.0, plain.1));
+    let (b, p) = (&behind.2[1], &plain.2[1]);
+    for i in layout::GRIP_POS.chain(layout::OBJECT_POS) {
+        assert!(
+            (b[i] - p[i]).abs() < 1e-6,
+            "entry {i}: {} vs {}",
+            b[i],
+            p[i]
+        );
+    }
+    assert_ne!(b[layout::GRIP_VELP], p[layout::GRIP_VELP]);
     assert_eq!(
         Profile::named("noisy+estimator"),
         Err(UnknownProfile("noisy+estimator".into()))

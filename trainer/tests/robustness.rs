@@ -6,8 +6,10 @@
 use policy_core::Policy;
 use policy_core::arch::Behaviour;
 use sim_harness::conditions::{Perturbation, Profile};
+use sim_harness::estimator::{Estimated, for_profile};
 use sim_harness::layout::{DESIRED_GOAL, GRIP_POS, GRIPPER_STATE, OBJECT_POS, OBJECT_REL_POS};
-use sim_harness::rollout::{Controller, PolicyController, Sequencing};
+use sim_harness::rollout::{Conditions, Controller, PolicyController, Sequencing, run_episodes_in};
+use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Task};
 use trainer::expert::{Expert, ExpertConfig, Input};
 use trainer::robustness::{self, BlobUnderTest, OnCompletion, RobustnessConfig, Subject};
@@ -167,25 +169,44 @@ fn the_expert_on_the_observation_differs_from_the_true_state_only_under_noise() 
     }
 }
 
-/// A deployed blob behind the estimator is the blob as shipped under `ideal` (the
-/// estimator is the identity there; what it does under noise is tested in sim-harness).
+/// A deployed blob behind the estimator is the shipped policy wrapped in the estimator
+/// configured for the profile's sensor, episode for episode, and not the blob on the raw
+/// sensor (what the estimator does is tested in sim-harness).
 #[test]
-fn a_blob_behind_the_estimator_is_the_blob_under_ideal() {
+fn a_blob_behind_the_estimator_is_the_policy_behind_the_profiles_estimator() {
     let c = config(6, 1);
-    let cell = |subject, profile: &Profile| {
-        robustness::measure(&c, subject, profile, Perturbation::None).unwrap()
-    };
-    let shipped = Subject::Blob {
+    let profile = Profile::realistic();
+    let cell = |subject| robustness::measure(&c, subject, &profile, Perturbation::None).unwrap();
+    let behind = cell(Subject::BlobEstimated { blob: 0 });
+    let policy = Policy::from_blob(BLOB).unwrap();
+    let scene = sim_harness::Scene::load(Object::Cube).unwrap();
+    let estimator = for_profile(&profile, Object::Cube.yaw_period(), true);
+    let direct = run_episodes_in(
+        &scene,
+        Task::Rotated,
+        &harness_episode_seeds(c.seed, c.episodes),
+        1,
+        || {
+            Estimated::new(
+                estimator,
+                PolicyController::new(policy, Sequencing::Arbiter),
+            )
+        },
+        &Conditions::new(profile.clone(), Perturbation::None, Object::Cube),
+    )
+    .unwrap();
+    assert_eq!(behind.len(), 6);
+    assert_eq!(behind, direct);
+    let shipped = cell(Subject::Blob {
         blob: 0,
         schedule: trainer::a3c::Schedule::EveryStep,
-    };
-    let behind = cell(Subject::BlobEstimated { blob: 0 }, &Profile::ideal());
-    assert_eq!(behind.len(), 6);
-    assert_eq!(behind, cell(shipped, &Profile::ideal()));
+    });
+    assert_ne!(behind, shipped);
 }
 
-/// Under `ideal` the estimator is the identity, so the expert behind it is the expert on
-/// the true state episode for episode; under `realistic` it acts on neither the truth nor
+/// Under `ideal` the estimator keeps the sensor's positions and yaw (to f32 rounding), and
+/// the expert reads nothing else, so the expert behind it is the expert on the true state
+/// episode for episode; under `realistic` it acts on neither the truth nor
 /// the raw observation.
 #[test]
 fn the_expert_on_the_estimate_is_the_expert_under_ideal_and_its_own_under_noise() {

@@ -1,4 +1,4 @@
-//! The estimator: the identity under `ideal`, exact delay compensation when its motion
+//! The estimator: positions kept and velocities derived under `ideal`, exact delay compensation when its motion
 //! model holds, less noise on a still block (but not less bias), restarts on a knock,
 //! per-episode resets, determinism, and no poisoning by non-finite inputs.
 
@@ -79,19 +79,47 @@ fn realistic_without_bias() -> Profile {
     p
 }
 
+/// Under `ideal` the estimate is the input's positions and yaw (to f32 rounding) with the
+/// velocities, as under noise, finite differences of consecutive estimates: the sensor's
+/// own velocity entries never reach the controller.
 #[test]
-fn under_ideal_it_is_the_identity_bit_for_bit() {
+fn under_ideal_it_keeps_the_positions_and_derives_the_velocities() {
     let config = for_profile(&Profile::ideal(), PERIOD, true);
-    assert!(config.is_identity());
+    let mut world = ModelWorld::new(config);
     let mut e = Estimator::new(config);
-    let before = e.clone();
+    let mut last: Option<[f32; POLICY_INPUT_LEN]> = None;
     for t in 0..30 {
-        let x: [f32; POLICY_INPUT_LEN] =
-            core::array::from_fn(|i| (0.37 * (i * 31 + t * 7) as f32).sin());
-        assert_eq!(e.estimate(&x).map(f32::to_bits), x.map(f32::to_bits));
-        e.commanded(&action(t));
+        let mut x = crate::layout::policy_input(&world.truth(), &GOAL);
+        // What a simulator reports as velocities: anything but finite differences.
+        for i in OBJECT_VELP
+            .chain(OBJECT_VELR)
+            .chain(GRIP_VELP)
+            .chain(GRIPPER_VEL)
+        {
+            x[i] = 0.123;
+        }
+        let out = e.estimate(&x);
+        for i in GRIP_POS.chain(OBJECT_POS).chain(OBJECT_REL_POS) {
+            assert!((out[i] - x[i]).abs() < 1e-6, "step {t} entry {i}");
+        }
+        assert!(fold(out[OBJECT_YAW] - x[OBJECT_YAW], PERIOD as f32).abs() < 1e-5);
+        let before = last.unwrap_or(out);
+        for k in 0..3 {
+            assert_eq!(
+                out[GRIP_VELP.start + k],
+                out[GRIP_POS.start + k] - before[GRIP_POS.start + k]
+            );
+            assert_eq!(
+                out[OBJECT_VELP.start + k],
+                out[OBJECT_REL_POS.start + k] - before[OBJECT_REL_POS.start + k]
+            );
+        }
+        assert_ne!(out[GRIP_VELP.start], 0.123);
+        last = Some(out);
+        let a = action(t);
+        e.commanded(&a);
+        world.step(&a);
     }
-    assert_eq!(e, before, "no state at all under ideal");
 }
 
 #[test]
