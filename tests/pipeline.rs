@@ -3,7 +3,7 @@
 
 use policy_core::Policy;
 use policy_core::arch::ModelKind;
-use sim_harness::conditions::Profile;
+use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward};
 use trainer::bc::{BcConfig, Strategy};
@@ -34,6 +34,7 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
             ..A3cConfig::default()
         },
         train_profile: Profile::ideal(),
+        train_perturbation: Perturbation::None,
         eval_every: 5,
         periodic_eval_episodes: 4,
         evidence_offset: 10_000,

@@ -17,7 +17,7 @@ use crate::evaluate::{Evaluation, Sequencing};
 use crate::expert::{Expert, ExpertConfig};
 use crate::model::{Model, OBS_CLIP};
 use crate::plot::{Series, line_plot};
-use sim_harness::conditions::Profile;
+use sim_harness::conditions::{Perturbation, Profile};
 
 /// One strategy × seed outcome.
 #[derive(Clone, Debug, Serialize)]
@@ -104,6 +104,7 @@ pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
                 expert,
                 seed,
                 profile: Profile::ideal(),
+                perturbation: Perturbation::None,
             })?;
             trainer.train(&BcHooks::eval(eval_every, &hook), None)?;
             let final_success = evaluation(final_episodes)

@@ -7,6 +7,7 @@
 
 use policy_core::arch::Behaviour;
 use sim_harness::Object;
+use sim_harness::conditions::Perturbation;
 use sim_harness::env::MAX_YAW_STEP;
 use sim_harness::layout::{self, POLICY_ACTION_LEN, POLICY_INPUT_LEN};
 
@@ -34,7 +35,31 @@ pub struct ExpertConfig {
     pub gain: f32,
     /// Whether to turn the gripper to the block's yaw (`--no-yaw` switches it off).
     pub align_yaw_enabled: bool,
+    /// Extra height approach keeps while the block is still far horizontally, so open
+    /// fingers do not sweep through it (0: the approach the nominal sweeps were taught).
+    pub transit_clearance: f32,
 }
+
+impl ExpertConfig {
+    /// The teacher of runs whose training episodes suffer `perturbation`. After a knock the
+    /// gripper sets off for the block at carrying height, where the open fingers sweep
+    /// through a cube 4 cm below and push it (off the table, or turning with the gripper
+    /// until the yaw command saturates): a 3 cm transit clearance takes the expert on the
+    /// true state from 93.5 % to 100 % under `realistic` with knocks. Unperturbed runs keep
+    /// the approach their sweeps were measured with.
+    pub fn teaching(perturbation: Perturbation) -> ExpertConfig {
+        ExpertConfig {
+            transit_clearance: match perturbation {
+                Perturbation::None => 0.0,
+                Perturbation::Knock => KNOCK_TRANSIT_CLEARANCE_M,
+            },
+            ..ExpertConfig::default()
+        }
+    }
+}
+
+/// See [`ExpertConfig::teaching`].
+pub const KNOCK_TRANSIT_CLEARANCE_M: f32 = 0.03;
 
 impl Default for ExpertConfig {
     fn default() -> Self {
@@ -47,6 +72,7 @@ impl Default for ExpertConfig {
             lift: 0.03,
             gain: 12.0,
             align_yaw_enabled: true,
+            transit_clearance: 0.0,
         }
     }
 }
@@ -179,7 +205,12 @@ impl Expert {
         let c = &self.config;
         let yaw = (self.yaw_error(&v) / MAX_YAW_STEP as f32).clamp(-1.0, 1.0);
         let (target_delta, gripper) = match behaviour {
-            Behaviour::Approach => ([rel[0], rel[1], rel[2] + c.hover], 1.0),
+            Behaviour::Approach => {
+                // Full clearance from 4 cm away, none within 1 cm (where the descent begins).
+                let far = ((norm2(rel) - 0.01) / 0.03).clamp(0.0, 1.0);
+                let height = c.hover + c.transit_clearance * far;
+                ([rel[0], rel[1], rel[2] + height], 1.0)
+            }
             Behaviour::Grasp => {
                 if self.holding(input) {
                     let up = self.rest_height + c.lift + 0.02 - v.object()[2];

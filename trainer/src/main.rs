@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
-use sim_harness::conditions::Profile;
+use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::{Object, Task};
 use trainer::a3c::{A3cConfig, Reward, Schedule, StopRule};
 use trainer::bc::{BcConfig, Strategy};
@@ -67,6 +67,11 @@ struct Train {
     /// the true state.
     #[arg(long, default_value = "ideal", value_parser = parse_profile)]
     train_profile: Profile,
+    /// none | knock: knock the block out of the gripper in every behaviour-cloning episode
+    /// (which then lasts 100 steps), taught by an expert that recovers from knocks; the
+    /// choreographer and the evaluations stay unperturbed.
+    #[arg(long, default_value = "none")]
+    train_perturb: Perturbation,
     /// Discount of the choreographer [default: 0.5 for dense rewards, which are immediate;
     /// 0.99 for sparse ones, which must reach back across the episode].
     #[arg(long)]
@@ -253,6 +258,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         bc,
         a3c,
         train_profile: train.train_profile,
+        train_perturbation: train.train_perturb,
         eval_every: train.eval_every,
         periodic_eval_episodes: train.periodic_eval_episodes,
         evidence_offset: train.evidence_offset,

@@ -196,3 +196,37 @@ fn the_expert_renders_to_a_gif_and_a_bad_path_leaves_nothing() {
     assert!(err.is_err(), "a missing directory is an error");
     assert!(!missing.exists());
 }
+
+/// After a knock the block lies on the table and the gripper sets off from carrying height.
+/// The nominal approach sweeps the open fingers through the block: on these episodes it
+/// pushes the block off the table (the first) or drags it round until the yaw command
+/// saturates (the second). The teacher of knock-trained runs keeps a transit clearance
+/// and finishes both; without knocks it is the nominal expert.
+#[test]
+fn the_knock_teacher_clears_the_block_the_nominal_approach_pushes() {
+    use sim_harness::conditions::{Perturbation, Profile};
+    use sim_harness::rollout::{Conditions, run_episode_in};
+    let scene = Scene::load(Object::Cube).expect("scene");
+    let mut env = FetchEnv::new(&scene, Task::Rotated, RewardKind::Sparse).expect("env");
+    let rest = scene.initial().height_offset;
+    let mut run = |config: ExpertConfig, seed: u64| {
+        let expert = Expert::new(Object::Cube, rest, config);
+        let mut controller = move |x: &trainer::expert::Input| expert.act(x);
+        let mut conditions = Conditions::new(Profile::ideal(), Perturbation::Knock, Object::Cube);
+        let r = run_episode_in(&mut env, &mut controller, seed, &mut conditions).expect("episode");
+        assert_eq!(r.steps, sim_harness::conditions::KNOCK_EPISODE_STEPS);
+        r.success
+    };
+    for seed in [7_889_656_677_536_811_125, 431_836_035_165_423_129] {
+        assert!(!run(ExpertConfig::default(), seed), "seed {seed}");
+        assert!(
+            run(ExpertConfig::teaching(Perturbation::Knock), seed),
+            "seed {seed}"
+        );
+    }
+    let nominal = ExpertConfig::teaching(Perturbation::None);
+    assert_eq!(
+        nominal.transit_clearance,
+        ExpertConfig::default().transit_clearance
+    );
+}

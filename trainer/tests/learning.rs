@@ -4,7 +4,7 @@ use policy_core::Policy;
 use policy_core::arch::{Head, ModelKind, Part};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim_harness::conditions::Profile;
+use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::{Object, Scene, Task};
 use trainer::a3c::{self, A3cConfig, A3cHooks, A3cSetup};
 use trainer::bc::{BcConfig, BcHooks, BcSetup, BcTrainer, PIPELINE, Strategy};
@@ -49,6 +49,7 @@ fn bc_trainer(
         expert,
         seed,
         profile: Profile::ideal(),
+        perturbation: Perturbation::None,
     })
     .expect("bc")
 }

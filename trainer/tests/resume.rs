@@ -5,7 +5,7 @@
 mod common;
 
 use common::summary_without_times;
-use sim_harness::conditions::Profile;
+use sim_harness::conditions::{Perturbation, Profile};
 use std::path::Path;
 
 use sim_harness::{Object, Task};
@@ -42,6 +42,7 @@ fn config(dir: &Path) -> RunConfig {
             ..A3cConfig::default()
         },
         train_profile: Profile::ideal(),
+        train_perturbation: Perturbation::None,
         eval_every: 10,
         periodic_eval_episodes: 4,
         evidence_offset: 10_000,

@@ -84,6 +84,8 @@ pub struct BcSetup<'a> {
     /// The conditions training episodes run under (the learner sees the profile's sensor
     /// output; the expert labels from the true state).
     pub profile: Profile,
+    /// What happens to training episodes on top of the profile (knocks).
+    pub perturbation: Perturbation,
 }
 
 /// Behaviour cloning state for one run.
@@ -140,8 +142,9 @@ impl BcTrainer {
             expert,
             seed,
             profile,
+            perturbation,
         } = setup;
-        let conditions = Conditions::new(profile, Perturbation::None, scene.object());
+        let conditions = Conditions::new(profile, perturbation, scene.object());
         let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)?;
         Ok(BcTrainer {
             task,

@@ -375,7 +375,13 @@ fn episodes(
     profile: &Profile,
     perturbation: Perturbation,
 ) -> Result<Vec<EpisodeResult>> {
-    let (c, expert) = (bench.config, bench.expert);
+    let c = bench.config;
+    // The expert teaches as it would train under this perturbation (knocks: with transit
+    // clearance), so its columns are the teacher's.
+    let expert = Expert {
+        config: ExpertConfig::teaching(perturbation),
+        ..bench.expert
+    };
     let observed = Conditions::new(profile.clone(), perturbation, c.object);
     let by_expert = move || move |x: &Input| expert.act(x);
     match subject {

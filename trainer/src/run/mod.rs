@@ -14,7 +14,7 @@ use std::path::PathBuf;
 
 use policy_core::arch::{Head, ModelKind};
 use serde::Serialize;
-use sim_harness::conditions::Profile;
+use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::{Object, Scene, Task};
 
 pub use output::{StageEpisodes, Summary};
@@ -42,6 +42,14 @@ pub struct RunConfig {
     /// The conditions every training episode and every evaluation of the run runs under
     /// (`--train-profile`; `ideal` is the simulator as it is).
     pub train_profile: Profile,
+    /// What happens to behaviour cloning's episodes on top of the profile
+    /// (`--train-perturb`): with `knock`, every DAgger episode is knocked, so the heads
+    /// learn the states after a knock from an expert that recovers from them
+    /// ([`ExpertConfig::teaching`]). The choreographer and every evaluation stay
+    /// unperturbed: knocking the choreographer's episodes too left its arbiter unable to
+    /// learn (3.6 % and 3.2 % shipped on seeds 1 and 2), and the stopping evidence keeps
+    /// measuring the task itself (`trainer robustness` measures the recovery).
+    pub train_perturbation: Perturbation,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     pub eval_every: usize,
     pub periodic_eval_episodes: usize,
@@ -91,7 +99,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
     let expert = Expert::new(
         config.object,
         scene.initial().height_offset,
-        ExpertConfig::default(),
+        ExpertConfig::teaching(config.train_perturbation),
     );
     let eval = Evaluator {
         config,
@@ -107,6 +115,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         expert,
         seed: config.seed,
         profile: config.train_profile.clone(),
+        perturbation: config.train_perturbation,
     };
 
     let bc = stages::behaviours(setup, snapshot.as_ref(), &eval)?;

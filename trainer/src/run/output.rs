@@ -26,6 +26,8 @@ pub struct Summary {
     pub threads: usize,
     /// The conditions the run trained and was evaluated under (its `train_profile`).
     pub profile: sim_harness::conditions::Profile,
+    /// What happened to its training episodes on top of the profile (`--train-perturb`).
+    pub train_perturbation: sim_harness::conditions::Perturbation,
     /// Every training episode, warm-up included (the sum of `train_episodes_by_stage`).
     pub train_episodes_total: usize,
     pub train_episodes_by_stage: StageEpisodes,
@@ -89,6 +91,7 @@ impl Summary {
             seed: config.seed,
             threads: config.threads,
             profile: config.train_profile.clone(),
+            train_perturbation: config.train_perturbation,
             train_episodes_total: episodes.total(),
             train_episodes_by_stage: episodes,
             eval_episodes: shipped.f32_eval.episodes,
