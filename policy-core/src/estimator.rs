@@ -347,8 +347,15 @@ impl Estimator {
             yaw_now += c.yaw_lag * (self.yaw_command - yaw_now);
         }
         let turned = yaw_now - self.reckoned_yaw[0];
-        self.reckoned.copy_within(0..MAX_DELAY, 1);
-        self.reckoned_yaw.copy_within(0..MAX_DELAY, 1);
+        // From copies rather than by `copy_within`, which links a general `memmove` (0.8 KiB
+        // on Cortex-M) for 64 bytes; the same values either way.
+        let (old, old_yaw) = (self.reckoned, self.reckoned_yaw);
+        for (new, old) in self.reckoned[1..].iter_mut().zip(&old) {
+            *new = *old;
+        }
+        for (new, old) in self.reckoned_yaw[1..].iter_mut().zip(&old_yaw) {
+            *new = *old;
+        }
         for (r, d) in self.reckoned[0].iter_mut().zip(shift) {
             *r += d;
         }
