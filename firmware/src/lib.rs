@@ -3,7 +3,8 @@
 //! [`frame`] is the wire format (postcard + COBS, sequence number, CRC-32; specified byte
 //! for byte in `sim-harness/PROTOCOL.md`) and is shared with the harness, so both ends of
 //! the link use one implementation. [`Firmware`] is the controller state machine over
-//! [`policy_core::Policy`]: observation frame in, one policy step, action frame out.
+//! [`policy_core::Policy`]: observation frame in, one policy step, action frame out;
+//! optionally behind policy-core's state estimator ([`Firmware::with_estimator`]).
 //!
 //! Like policy-core the crate is `#![no_std]` without `alloc` and never panics on received
 //! data: every malformed input becomes a counter, and a sequence gap is answered with the
@@ -33,4 +34,4 @@ mod cobs;
 mod controller;
 pub mod frame;
 
-pub use controller::Firmware;
+pub use controller::{Direct, Firmware, Front, MAX_MISSED_STEPS};
