@@ -56,7 +56,7 @@ pub fn test(root: &Path) -> Result<(), String> {
     let blob = Path::new("policy-core/tests/data/deployed-int8.blob");
     for name in ["mps2-an386", "mps2-an500"] {
         let board = board(name)?;
-        build(root, board, blob, "", false)?;
+        build(root, board, blob, "", Image::Int8)?;
         check_kernel(board, &image(root, name, "", true))?;
     }
     crate::cargo(
@@ -105,7 +105,7 @@ fn check_kernel(board: &Board, bench: &Path) -> Result<(), String> {
 pub fn demo_image(root: &Path, blob: &Path) -> Result<PathBuf, String> {
     setup(root)?;
     let board = board("mps2-an386")?;
-    build(root, board, blob, "-demo", false)?;
+    build(root, board, blob, "-demo", Image::Int8)?;
     Ok(image(root, board.name, "-demo", false))
 }
 
@@ -256,14 +256,37 @@ pub fn image(root: &Path, board: &str, tag: &str, bench: bool) -> PathBuf {
         .join(format!("{board}{tag}{suffix}.elf"))
 }
 
+/// Which images [`build`] makes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Image {
+    /// The deployed int8 link image and the int8 measurement image.
+    Int8,
+    /// policy-core's f32 engine linked in (needed for an f32 blob; the int8 images leave
+    /// it out): the f32 link and measurement images.
+    F32,
+    /// The int8 link image behind the state estimator (board feature `estimator`) only:
+    /// the measurement image measures the estimator in every build.
+    Estimator,
+}
+
 /// Builds the board crate for `board` with `blob` in flash and `panic-never` (the link
 /// fails if any panic path survives), and copies the images to [`image`]`(…, tag, …)`.
-/// `f32`: link policy-core's f32 engine (needed for an f32 blob; the int8 images leave
-/// it out).
 ///
 /// # Errors
-/// The build failed or its output is missing.
-pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str, f32: bool) -> Result<(), String> {
+/// The build failed or its output is missing (or `Image::Estimator` for a board without
+/// a link image).
+pub fn build(
+    root: &Path,
+    board: &Board,
+    blob: &Path,
+    tag: &str,
+    kind: Image,
+) -> Result<(), String> {
+    if kind == Image::Estimator && !board.link {
+        return Err(format!("{} has no link image", board.name));
+    }
+    let f32 = kind == Image::F32;
+    let bench = kind != Image::Estimator;
     let target_dir = root.join("target").join("embedded").join(board.name);
     let flags = format!(
         "-C linker=ld.lld -C linker-flavor=ld.lld -C link-arg=-Tlink.x -C target-cpu={}",
@@ -278,14 +301,15 @@ pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str, f32: bool) -> R
         "--target",
         board.triple,
         "--features",
-        if f32 {
-            "panic-never,f32"
-        } else {
-            "panic-never"
+        match kind {
+            Image::Int8 => "panic-never",
+            Image::F32 => "panic-never,f32",
+            Image::Estimator => "panic-never,estimator",
         },
-        "--bin",
-        "bench",
     ];
+    if bench {
+        args.extend(["--bin", "bench"]);
+    }
     if board.link {
         args.extend(["--bin", "subsume-board"]);
     }
@@ -320,7 +344,10 @@ pub fn build(root: &Path, board: &Board, blob: &Path, tag: &str, f32: bool) -> R
         ));
     }
     let out = target_dir.join(board.triple).join("release");
-    let mut copies = vec![("bench", true)];
+    let mut copies = Vec::new();
+    if bench {
+        copies.push(("bench", true));
+    }
     if board.link {
         copies.push(("subsume-board", false));
     }

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::embedded::{self, BOARDS, Board};
+use crate::embedded::{self, BOARDS, Board, Image};
 
 const INT8_BLOB: &str = "policy-core/tests/data/deployed-int8.blob";
 const F32_BLOB: &str = "policy-core/tests/data/deployed-f32.blob";
@@ -23,23 +23,49 @@ fn kib(bytes: u64) -> String {
     format!("{bytes} B ({:.1} KiB)", bytes as f64 / 1024.0)
 }
 
-/// Builds the link image (int8) and measurement images (int8 and f32) of `board` and
-/// measures them.
-fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
-    embedded::build(root, board, Path::new(INT8_BLOB), "", false)?;
-    let int8 = embedded::measure(board, &embedded::image(root, board.name, "", true))?;
-    embedded::build(root, board, Path::new(F32_BLOB), "-f32", true)?;
-    let f32 = embedded::measure(board, &embedded::image(root, board.name, "-f32", true))?;
-    let elf = embedded::image(root, board.name, "", !board.link);
-    let s = embedded::sections(&elf)?;
+/// Flash (vector table, code, read-only data, initialised data) and static RAM of an ELF
+/// image, with its sections.
+fn footprint(elf: &Path) -> Result<(BTreeMap<String, u64>, u64, u64), String> {
+    let s = embedded::sections(elf)?;
     let size = |names: &[&str]| names.iter().map(|n| s.get(*n).copied().unwrap_or(0)).sum();
     let flash: u64 = size(&[".vector_table", ".text", ".rodata", ".data"]);
     let ram: u64 = size(&[".data", ".bss", ".uninit"]);
+    Ok((s, flash, ram))
+}
+
+/// Builds the link image (int8; and, on link boards, int8 behind the estimator) and
+/// measurement images (int8 and f32) of `board` and measures them.
+fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
+    embedded::build(root, board, Path::new(INT8_BLOB), "", Image::Int8)?;
+    let int8 = embedded::measure(board, &embedded::image(root, board.name, "", true))?;
+    let estimator_image = if board.link {
+        embedded::build(
+            root,
+            board,
+            Path::new(INT8_BLOB),
+            "-estimator",
+            Image::Estimator,
+        )?;
+        Some(footprint(&embedded::image(
+            root,
+            board.name,
+            "-estimator",
+            false,
+        ))?)
+    } else {
+        None
+    };
+    embedded::build(root, board, Path::new(F32_BLOB), "-f32", Image::F32)?;
+    let f32 = embedded::measure(board, &embedded::image(root, board.name, "-f32", true))?;
+    let elf = embedded::image(root, board.name, "", !board.link);
+    let (s, flash, ram) = footprint(&elf)?;
     let steps = int8.get("steps").copied().unwrap_or(1) as f64;
-    let per_step = |m: &BTreeMap<String, u64>| {
-        let all = instructions(m, "steps_ticks", steps)?;
+    // A timed loop's instructions per step, its observation generation subtracted.
+    let per_step_of = |m: &BTreeMap<String, u64>, key: &str| {
+        let all = instructions(m, key, steps)?;
         Some(all - instructions(m, "observations_ticks", steps)?)
     };
+    let per_step = |m: &BTreeMap<String, u64>| per_step_of(m, "steps_ticks");
     let frame = instructions(&int8, "frames_ticks", steps);
     let fmt = |v: Option<f64>, d: usize| v.map_or("?".into(), |v| format!("{v:.d$}"));
     let peak = |k: &str| int8.get(k).copied().unwrap_or(0);
@@ -47,6 +73,10 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
         .max(peak("step_stack_bytes"))
         .max(peak("frame_stack_bytes"));
     let (i8s, f32s) = (per_step(&int8), per_step(&f32));
+    let (est_i8, est_f32) = (
+        per_step_of(&int8, "estimated_steps_ticks"),
+        per_step_of(&f32, "estimated_steps_ticks"),
+    );
     Ok(vec![
         format!(
             "| {} ({}) | image | {} |",
@@ -113,6 +143,52 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
         format!(
             "| | instructions per frame handled (int8 step + decode/encode) | {} |",
             fmt(frame, 0)
+        ),
+        format!(
+            "| | behind the estimator: instructions per step, estimate + step + commanded: int8 / f32 | {} / {} |",
+            fmt(est_i8, 0),
+            fmt(est_f32, 0)
+        ),
+        format!(
+            "| | behind the estimator: the estimator alone (estimate + commanded) / int8 step's excess over the plain step | {} / {} |",
+            fmt(per_step_of(&int8, "estimator_alone_ticks"), 0),
+            fmt(est_i8.zip(i8s).map(|(e, p)| e - p), 0)
+        ),
+        format!(
+            "| | behind the estimator: instructions per frame handled (`Firmware::with_estimator`) | {} |",
+            fmt(instructions(&int8, "estimated_frames_ticks", steps), 0)
+        ),
+        format!(
+            "| | behind the estimator: peak stack from reset, step loop / frame (measurement image) | {} / {} B |",
+            peak("estimated_step_stack_bytes"),
+            peak("estimated_frame_stack_bytes")
+        ),
+        format!(
+            "| | of which the caller's frame / step loop / frame alone | {} / {} / {} B |",
+            peak("estimator_caller_bytes"),
+            peak("estimated_step_stack_bytes").saturating_sub(peak("estimator_caller_bytes")),
+            peak("estimated_frame_stack_bytes").saturating_sub(peak("estimator_caller_bytes"))
+        ),
+        match &estimator_image {
+            Some((es, eflash, eram)) => format!(
+                "| | behind the estimator: link image (feature `estimator`) flash .text / .rodata / total, static RAM | {} / {} / {} (+{} B), {eram} B |",
+                es.get(".text").copied().unwrap_or(0),
+                es.get(".rodata").copied().unwrap_or(0),
+                kib(*eflash),
+                eflash.saturating_sub(flash)
+            ),
+            None => "| | behind the estimator: link image | none (no link UART) |".to_string(),
+        },
+        format!(
+            "| | behind the estimator: RAM, static + peak stack | {} |",
+            kib(estimator_image.as_ref().map_or(ram, |(_, _, r)| *r)
+                + peak("from_blob_stack_bytes")
+                    .max(peak("estimated_step_stack_bytes"))
+                    .max(peak("estimated_frame_stack_bytes")))
+        ),
+        format!(
+            "| | derived: int8 step behind the estimator at {DERIVED_MHZ} MHz | {} µs |",
+            fmt(est_i8.map(|v| v / DERIVED_MHZ), 0)
         ),
         format!(
             "| | derived: int8 / f32 step at {DERIVED_MHZ} MHz, 1 instruction per cycle | {} / {} µs |",
