@@ -264,8 +264,8 @@ pub enum Image {
     /// policy-core's f32 engine linked in (needed for an f32 blob; the int8 images leave
     /// it out): the f32 link and measurement images.
     F32,
-    /// The int8 link image behind the state estimator (board feature `estimator`) only:
-    /// the measurement image measures the estimator in every build.
+    /// The int8 link and measurement images behind policy-core's state estimator (board
+    /// feature `estimator`: `Firmware::with_estimator(policy, REALISTIC_CUBE)`).
     Estimator,
 }
 
@@ -273,8 +273,7 @@ pub enum Image {
 /// fails if any panic path survives), and copies the images to [`image`]`(…, tag, …)`.
 ///
 /// # Errors
-/// The build failed or its output is missing (or `Image::Estimator` for a board without
-/// a link image).
+/// The build failed or its output is missing.
 pub fn build(
     root: &Path,
     board: &Board,
@@ -282,11 +281,7 @@ pub fn build(
     tag: &str,
     kind: Image,
 ) -> Result<(), String> {
-    if kind == Image::Estimator && !board.link {
-        return Err(format!("{} has no link image", board.name));
-    }
     let f32 = kind == Image::F32;
-    let bench = kind != Image::Estimator;
     let target_dir = root.join("target").join("embedded").join(board.name);
     let flags = format!(
         "-C linker=ld.lld -C linker-flavor=ld.lld -C link-arg=-Tlink.x -C target-cpu={}",
@@ -306,10 +301,9 @@ pub fn build(
             Image::F32 => "panic-never,f32",
             Image::Estimator => "panic-never,estimator",
         },
+        "--bin",
+        "bench",
     ];
-    if bench {
-        args.extend(["--bin", "bench"]);
-    }
     if board.link {
         args.extend(["--bin", "subsume-board"]);
     }
@@ -344,10 +338,7 @@ pub fn build(
         ));
     }
     let out = target_dir.join(board.triple).join("release");
-    let mut copies = Vec::new();
-    if bench {
-        copies.push(("bench", true));
-    }
+    let mut copies = vec![("bench", true)];
     if board.link {
         copies.push(("subsume-board", false));
     }

@@ -33,32 +33,20 @@ fn footprint(elf: &Path) -> Result<(BTreeMap<String, u64>, u64, u64), String> {
     Ok((s, flash, ram))
 }
 
-/// Builds the link image (int8; and, on link boards, int8 behind the estimator) and
-/// measurement images (int8 and f32) of `board` and measures them.
+/// Builds the link and measurement images of `board` — int8, int8 behind the state
+/// estimator, f32 — and measures them.
 fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
     embedded::build(root, board, Path::new(INT8_BLOB), "", Image::Int8)?;
     let int8 = embedded::measure(board, &embedded::image(root, board.name, "", true))?;
-    let estimator_image = if board.link {
-        embedded::build(
-            root,
-            board,
-            Path::new(INT8_BLOB),
-            "-estimator",
-            Image::Estimator,
-        )?;
-        Some(footprint(&embedded::image(
-            root,
-            board.name,
-            "-estimator",
-            false,
-        ))?)
-    } else {
-        None
-    };
+    let est_tag = "-estimator";
+    embedded::build(root, board, Path::new(INT8_BLOB), est_tag, Image::Estimator)?;
+    let est = embedded::measure(board, &embedded::image(root, board.name, est_tag, true))?;
     embedded::build(root, board, Path::new(F32_BLOB), "-f32", Image::F32)?;
     let f32 = embedded::measure(board, &embedded::image(root, board.name, "-f32", true))?;
     let elf = embedded::image(root, board.name, "", !board.link);
     let (s, flash, ram) = footprint(&elf)?;
+    let est_elf = embedded::image(root, board.name, est_tag, !board.link);
+    let (es, est_flash, est_ram) = footprint(&est_elf)?;
     let steps = int8.get("steps").copied().unwrap_or(1) as f64;
     // A timed loop's instructions per step, its observation generation subtracted.
     let per_step_of = |m: &BTreeMap<String, u64>, key: &str| {
@@ -73,10 +61,11 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
         .max(peak("step_stack_bytes"))
         .max(peak("frame_stack_bytes"));
     let (i8s, f32s) = (per_step(&int8), per_step(&f32));
-    let (est_i8, est_f32) = (
-        per_step_of(&int8, "estimated_steps_ticks"),
-        per_step_of(&f32, "estimated_steps_ticks"),
-    );
+    let est_step = per_step(&est);
+    let est_peak = |k: &str| est.get(k).copied().unwrap_or(0);
+    let est_stack = est_peak("from_blob_stack_bytes")
+        .max(est_peak("step_stack_bytes"))
+        .max(est_peak("frame_stack_bytes"));
     Ok(vec![
         format!(
             "| {} ({}) | image | {} |",
@@ -145,50 +134,46 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
             fmt(frame, 0)
         ),
         format!(
-            "| | behind the estimator: instructions per step, estimate + step + commanded: int8 / f32 | {} / {} |",
-            fmt(est_i8, 0),
-            fmt(est_f32, 0)
+            "| | behind the estimator ({}): flash .text / .rodata / total | {} / {} / {} (+{} B) |",
+            est_elf.file_name().and_then(|n| n.to_str()).unwrap_or("?"),
+            es.get(".text").copied().unwrap_or(0),
+            es.get(".rodata").copied().unwrap_or(0),
+            kib(est_flash),
+            est_flash.saturating_sub(flash)
         ),
         format!(
-            "| | behind the estimator: the estimator alone (estimate + commanded) / int8 step's excess over the plain step | {} / {} |",
-            fmt(per_step_of(&int8, "estimator_alone_ticks"), 0),
-            fmt(est_i8.zip(i8s).map(|(e, p)| e - p), 0)
+            "| | behind the estimator: int8 instructions per step, estimate + step + commanded | {} (+{}) |",
+            fmt(est_step, 0),
+            fmt(est_step.zip(i8s).map(|(e, p)| e - p), 0)
+        ),
+        format!(
+            "| | behind the estimator: the estimator alone, estimate + commanded | {} |",
+            fmt(per_step_of(&est, "estimator_ticks"), 0)
         ),
         format!(
             "| | behind the estimator: instructions per frame handled (`Firmware::with_estimator`) | {} |",
-            fmt(instructions(&int8, "estimated_frames_ticks", steps), 0)
+            fmt(instructions(&est, "frames_ticks", steps), 0)
         ),
         format!(
-            "| | behind the estimator: peak stack from reset, step loop / frame (measurement image) | {} / {} B |",
-            peak("estimated_step_stack_bytes"),
-            peak("estimated_frame_stack_bytes")
+            "| | behind the estimator: peak stack from reset, from_blob / step loop / frame | {} / {} / {} B |",
+            est_peak("from_blob_stack_bytes"),
+            est_peak("step_stack_bytes"),
+            est_peak("frame_stack_bytes")
         ),
         format!(
-            "| | of which the caller's frame / step loop / frame alone | {} / {} / {} B |",
-            peak("estimator_caller_bytes"),
-            peak("estimated_step_stack_bytes").saturating_sub(peak("estimator_caller_bytes")),
-            peak("estimated_frame_stack_bytes").saturating_sub(peak("estimator_caller_bytes"))
+            "| | of which the caller's frame / step loop / frame alone; the estimator's state | {} / {} / {} B; {} B |",
+            est_peak("main_frame_bytes"),
+            est_peak("step_stack_bytes").saturating_sub(est_peak("main_frame_bytes")),
+            est_peak("frame_stack_bytes").saturating_sub(est_peak("main_frame_bytes")),
+            est_peak("estimator_state_bytes")
         ),
-        match &estimator_image {
-            Some((es, eflash, eram)) => format!(
-                "| | behind the estimator: link image (feature `estimator`) flash .text / .rodata / total, static RAM | {} / {} / {} (+{} B), {eram} B |",
-                es.get(".text").copied().unwrap_or(0),
-                es.get(".rodata").copied().unwrap_or(0),
-                kib(*eflash),
-                eflash.saturating_sub(flash)
-            ),
-            None => "| | behind the estimator: link image | none (no link UART) |".to_string(),
-        },
         format!(
             "| | behind the estimator: RAM, static + peak stack | {} |",
-            kib(estimator_image.as_ref().map_or(ram, |(_, _, r)| *r)
-                + peak("from_blob_stack_bytes")
-                    .max(peak("estimated_step_stack_bytes"))
-                    .max(peak("estimated_frame_stack_bytes")))
+            kib(est_ram + est_stack)
         ),
         format!(
             "| | derived: int8 step behind the estimator at {DERIVED_MHZ} MHz | {} µs |",
-            fmt(est_i8.map(|v| v / DERIVED_MHZ), 0)
+            fmt(est_step.map(|v| v / DERIVED_MHZ), 0)
         ),
         format!(
             "| | derived: int8 / f32 step at {DERIVED_MHZ} MHz, 1 instruction per cycle | {} / {} µs |",

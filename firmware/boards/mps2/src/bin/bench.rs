@@ -1,16 +1,22 @@
 //! The measurement image: peak stack (by painting) and SysTick instruction counts for
-//! `from_blob`, one policy step and one frame handled by the firmware, and the same behind
-//! policy-core's state estimator (`REALISTIC_CUBE`: estimate, step, commanded), printed over
+//! `from_blob`, one policy step and one frame handled by the firmware, printed over
 //! semihosting as `key value` lines. Run under QEMU with `-icount shift=0` (see
 //! `cargo xtask embedded bench`).
+//!
+//! With the crate's `estimator` feature the same figures are taken behind policy-core's
+//! state estimator (`REALISTIC_CUBE`), as the link image with that feature runs the policy:
+//! the step loop runs estimate, step, commanded; the frames go through
+//! `Firmware::with_estimator`; and the estimator alone (estimate + commanded) is timed too.
+//! One source for both, so that the figures with and without differ only by the estimator.
 #![no_std]
 #![no_main]
 
 use cortex_m_rt::entry;
 use firmware::Firmware;
 use firmware::frame::{self, MAX_FRAME, Payload};
+#[cfg(feature = "estimator")]
 use policy_core::estimator::{Estimator, REALISTIC_CUBE};
-use policy_core::{ACTION_DIM, OBS_DIM, Policy, PolicyState, safe_action};
+use policy_core::{OBS_DIM, Policy, PolicyState};
 use subsume_board::semihosting::{Line, exit};
 use subsume_board::{BLOB, Fatal, kernel, stack, systick};
 
@@ -76,38 +82,18 @@ fn kernel_figures() {
     );
 }
 
-/// The control step behind the estimator, as `Firmware::with_estimator` runs it: estimate,
-/// step on the estimate, tell the estimator the action sent; `STEPS` of them in one window
-/// (observation generation inside, as in `main`'s step loop), then the estimator alone
-/// (estimate + commanded, no step) and `STEPS` observation frames through
-/// `Firmware::with_estimator`. Out of line: its frame (estimator, firmware, buffers) is its
-/// own, reported as `estimator_caller_bytes` (from the top of the stack).
+/// The estimator alone: estimate + commanded (a fixed action), `STEPS` times in one
+/// window (observation generation inside, as in the step loop), and its state's size.
+/// Out of line, as `kernel_figures`.
+#[cfg(feature = "estimator")]
 #[inline(never)]
-fn estimator_figures(policy: Policy<'static>) {
-    report("estimator_caller_bytes", stack::depth() as u64);
-    let mut state = PolicyState::new();
+fn estimator_figures() {
+    report(
+        "estimator_state_bytes",
+        core::mem::size_of::<Estimator>() as u64,
+    );
     let mut estimator = Estimator::new(REALISTIC_CUBE);
-    let mut checksum = 0.0f32;
-    stack::paint();
-    let t0 = systick::now();
-    for t in 0..STEPS {
-        let obs = observation(t);
-        let seen = estimator.estimate(core::hint::black_box(&obs));
-        let action = match policy.step(&mut state, &seen) {
-            Ok(out) => out.action,
-            Err(_) => safe_action(0.0),
-        };
-        estimator.commanded(&action);
-        checksum += action.iter().sum::<f32>();
-    }
-    let ticks = systick::since(t0, systick::now());
-    report("estimated_step_stack_bytes", stack::peak() as u64);
-    report("estimated_steps_ticks", u64::from(ticks));
-    report("estimated_checksum_finite", u64::from(checksum.is_finite()));
-
-    // The estimator alone, with a fixed action: its share of the loop above.
-    let mut estimator = Estimator::new(REALISTIC_CUBE);
-    let action: [f32; ACTION_DIM] = core::hint::black_box([0.2, -0.1, 0.05, 0.1, -0.3]);
+    let action = core::hint::black_box([0.2f32, -0.1, 0.05, 0.1, -0.3]);
     let t0 = systick::now();
     for t in 0..STEPS {
         let obs = observation(t);
@@ -115,27 +101,9 @@ fn estimator_figures(policy: Policy<'static>) {
         estimator.commanded(&action);
     }
     report(
-        "estimator_alone_ticks",
+        "estimator_ticks",
         u64::from(systick::since(t0, systick::now())),
     );
-
-    let mut fw = Firmware::with_estimator(policy, REALISTIC_CUBE);
-    let mut buf = [0u8; MAX_FRAME];
-    let mut replies = 0u64;
-    let mut frame_ticks = 0u64;
-    stack::paint();
-    for seq in 1..=STEPS {
-        let obs = observation(seq);
-        let Ok(request) = frame::encode(seq, &Payload::Observation(obs), &mut buf) else {
-            exit(6)
-        };
-        let t0 = systick::now();
-        fw.feed(request, &mut |_reply| replies += 1);
-        frame_ticks += u64::from(systick::since(t0, systick::now()));
-    }
-    report("estimated_frame_stack_bytes", stack::peak() as u64);
-    report("estimated_frames_ticks", frame_ticks);
-    report("estimated_replies", replies);
 }
 
 #[entry]
@@ -161,13 +129,21 @@ fn main() -> ! {
     };
 
     let mut state = PolicyState::new();
+    #[cfg(feature = "estimator")]
+    let mut estimator = Estimator::new(REALISTIC_CUBE);
     let mut checksum = 0.0f32;
     stack::paint();
     let t0 = systick::now();
     for t in 0..STEPS {
         let obs = observation(t);
+        #[cfg(feature = "estimator")]
+        let obs = estimator.estimate(core::hint::black_box(&obs));
         if let Ok(out) = policy.step(&mut state, core::hint::black_box(&obs)) {
             checksum += out.action.iter().sum::<f32>();
+            // (The observations are finite: no step is refused, whose safe action the
+            // estimator would be told instead.)
+            #[cfg(feature = "estimator")]
+            estimator.commanded(&out.action);
         }
     }
     let ticks = systick::since(t0, systick::now());
@@ -186,8 +162,13 @@ fn main() -> ! {
     report("checksum_finite", u64::from(checksum.is_finite()));
 
     kernel_figures();
+    #[cfg(feature = "estimator")]
+    estimator_figures();
 
+    #[cfg(not(feature = "estimator"))]
     let mut fw = Firmware::new(policy);
+    #[cfg(feature = "estimator")]
+    let mut fw = Firmware::with_estimator(policy, REALISTIC_CUBE);
     let mut buf = [0u8; MAX_FRAME];
     let mut replies = 0u64;
     let mut frame_ticks = 0u64;
@@ -205,7 +186,5 @@ fn main() -> ! {
     report("frames", u64::from(STEPS));
     report("frames_ticks", frame_ticks);
     report("replies", replies);
-
-    estimator_figures(policy);
     exit(0)
 }
