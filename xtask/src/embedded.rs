@@ -37,9 +37,11 @@ fn board(name: &str) -> Result<&'static Board, String> {
         .ok_or_else(|| format!("unknown board `{name}`"))
 }
 
-/// `cargo xtask test`'s part: builds the M4 and M7 link images (panic-never), checks their
-/// int8 kernel against the portable one on the target, and runs the QEMU tests (handshake
-/// on both, closed-loop parity and bit-exactness on the M4). Skipped
+/// `cargo xtask test`'s part: builds the M4 and M7 link images (panic-never; on the M4
+/// also the images behind the state estimator, so that its panic-freedom in the whole
+/// firmware is checked at link time too), checks their int8 kernel against the portable
+/// one on the target, and runs the QEMU tests (handshake on both, closed-loop parity and
+/// bit-exactness on the M4). Skipped
 /// with a warning where the toolchain is missing and cannot be installed (not root).
 ///
 /// # Errors
@@ -59,6 +61,13 @@ pub fn test(root: &Path) -> Result<(), String> {
         build(root, board, blob, "", Image::Int8)?;
         check_kernel(board, &image(root, name, "", true))?;
     }
+    build(
+        root,
+        board("mps2-an386")?,
+        blob,
+        "-estimator",
+        Image::Estimator,
+    )?;
     crate::cargo(
         root,
         &[
