@@ -67,9 +67,10 @@ struct Train {
     /// the true state.
     #[arg(long, default_value = "ideal", value_parser = parse_profile)]
     train_profile: Profile,
-    /// none | knock: knock the block out of the gripper in every behaviour-cloning episode
-    /// (which then lasts 100 steps), taught by an expert that recovers from knocks; the
-    /// choreographer and the evaluations stay unperturbed.
+    /// none | knock: knock the block out of the gripper in every episode of behaviour
+    /// cloning's pipeline stage (which then lasts 100 steps), taught by an expert that
+    /// recovers from knocks; the per-head stages, the choreographer and the evaluations
+    /// stay unperturbed.
     #[arg(long, default_value = "none")]
     train_perturb: Perturbation,
     /// Discount of the choreographer [default: 0.5 for dense rewards, which are immediate;

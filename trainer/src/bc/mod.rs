@@ -84,7 +84,7 @@ pub struct BcSetup<'a> {
     /// The conditions training episodes run under (the learner sees the profile's sensor
     /// output; the expert labels from the true state).
     pub profile: Profile,
-    /// What happens to training episodes on top of the profile (knocks).
+    /// What happens to the pipeline stage's episodes on top of the profile (knocks).
     pub perturbation: Perturbation,
 }
 
@@ -97,6 +97,9 @@ pub struct BcTrainer {
     pub model: Model,
     env: FetchEnv,
     conditions: Conditions,
+    /// Knocks (or none) in the pipeline stage's episodes; the per-head stages, which
+    /// also train the shared features, stay unperturbed.
+    perturbation: Perturbation,
     rng: ChaCha8Rng,
     seed: u64,
     data: Datasets,
@@ -144,7 +147,7 @@ impl BcTrainer {
             profile,
             perturbation,
         } = setup;
-        let conditions = Conditions::new(profile, perturbation, scene.object());
+        let conditions = Conditions::new(profile, Perturbation::None, scene.object());
         let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)?;
         Ok(BcTrainer {
             task,
@@ -154,6 +157,7 @@ impl BcTrainer {
             model,
             env,
             conditions,
+            perturbation,
             rng,
             seed,
             data: Datasets::default(),
@@ -374,6 +378,10 @@ impl BcTrainer {
             &mut self.rng,
             &mut self.data,
         );
+        self.conditions.perturbation = match self.composing {
+            true => self.perturbation,
+            false => Perturbation::None,
+        };
         let (success, env_time_s) = agent.run(&mut self.env, seed, &mut self.conditions)?;
         self.env_time_s += env_time_s;
         Ok(success)

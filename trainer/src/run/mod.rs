@@ -42,12 +42,14 @@ pub struct RunConfig {
     /// The conditions every training episode and every evaluation of the run runs under
     /// (`--train-profile`; `ideal` is the simulator as it is).
     pub train_profile: Profile,
-    /// What happens to behaviour cloning's episodes on top of the profile
-    /// (`--train-perturb`): with `knock`, every DAgger episode is knocked, so the heads
-    /// learn the states after a knock from an expert that recovers from them
-    /// ([`ExpertConfig::teaching`]). The choreographer and every evaluation stay
-    /// unperturbed: knocking the choreographer's episodes too left its arbiter unable to
-    /// learn (3.6 % and 3.2 % shipped on seeds 1 and 2), and the stopping evidence keeps
+    /// What happens on top of the profile in behaviour cloning's pipeline stage
+    /// (`--train-perturb`): with `knock`, every episode of that stage (the learnt heads
+    /// sequenced by the expert, DAgger on all of them) is knocked, so the heads learn the
+    /// states after a knock from an expert that recovers from them
+    /// ([`ExpertConfig::teaching`]). The per-head stages (which train the shared
+    /// features), the choreographer and every evaluation stay unperturbed: knocking every
+    /// behaviour-cloning episode, or the choreographer's too, left the arbiter unable to
+    /// learn (3.6 % shipped on seed 1 either way), and the stopping evidence keeps
     /// measuring the task itself (`trainer robustness` measures the recovery).
     pub train_perturbation: Perturbation,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
