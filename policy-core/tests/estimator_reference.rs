@@ -467,11 +467,11 @@ impl World {
     }
 
     fn step(&mut self, rng: &mut Rng, a: &[f32; POLICY_ACTION_LEN]) {
-        for k in 0..3 {
+        for (k, &v) in a[..3].iter().enumerate() {
             let d = 0.63
                 * 0.05
-                * if a[k].is_finite() {
-                    a[k].clamp(-1.0, 1.0)
+                * if v.is_finite() {
+                    v.clamp(-1.0, 1.0)
                 } else {
                     0.0
                 };
