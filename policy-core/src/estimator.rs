@@ -245,100 +245,125 @@ impl Estimator {
 
     /// The improved policy input for the input received this step.
     pub fn estimate(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_INPUT_LEN] {
-        let c = self.config;
-        let age = self.age();
-        let moved: [f32; 3] = core::array::from_fn(|k| self.reckoned[0][k] - self.reckoned[age][k]);
-        let turned = self.reckoned_yaw[0] - self.reckoned_yaw[age];
-        let held = self.held;
-        let var = |s: f32| s * s;
+        let mut out = *input;
+        self.estimate_into(input, &mut out);
+        out
+    }
 
-        // Gripper: measured then, plus the dead-reckoned motion since. A held block keeps
-        // its place relative to the gripper through the gripper's correction.
-        let mut grip = [0.0f32; 3];
-        for (k, g) in grip.iter_mut().enumerate() {
-            let z = input[GRIP_POS.start + k] + moved[k];
-            let before = self.grip[k];
-            *g = self.grip[k].update(z, var(c.grip_pos_m), c.gate_sigmas, 0.0);
-            if held && before.known && self.object[k].known {
-                self.object[k].value += *g - before.value;
+    /// [`Estimator::estimate`] into `out`, which holds a copy of `input` (the entries that
+    /// pass through). Each coordinate is computed as by the written-out passes it replaced
+    /// (the same f32 operations in the same order; `tests/estimator_reference.rs`).
+    #[inline(never)]
+    fn estimate_into(
+        &mut self,
+        input: &[f32; POLICY_INPUT_LEN],
+        out: &mut [f32; POLICY_INPUT_LEN],
+    ) {
+        let c = &self.config;
+        let (gate, p, gripper_yaw) = (c.gate_sigmas, c.yaw_period, c.gripper_yaw);
+        let var = |s: f32| s * s;
+        let (r_grip, r_object, r_yaw) = (
+            var(c.grip_pos_m),
+            var(c.object_pos_m),
+            var(c.object_yaw_rad),
+        );
+        let r_held = r_object + r_grip;
+        let (held_width, held_xy, held_z) = (c.held_width, c.held_xy_m, c.held_z_m);
+        let age = self.age();
+        let held = self.held;
+        let (now, then) = (self.reckoned[0], self.reckoned[age.min(MAX_DELAY)]);
+        let (yaw_now, yaw_then) = (self.reckoned_yaw[0], self.reckoned_yaw[age.min(MAX_DELAY)]);
+        // The velocities' previous estimate: the current one on the episode's first step.
+        let fresh = self.last.is_none();
+        let last = self.last.get_or_insert(Derived {
+            rel: [0.0; 3],
+            grip: [0.0; 3],
+            rel_yaw: 0.0,
+            fingers: [0.0; 2],
+        });
+        for k in 0..3 {
+            // Gripper: measured then, plus the dead-reckoned motion since. A held block
+            // keeps its place relative to the gripper through the gripper's correction.
+            let grip_seen = input[GRIP_POS.start + k];
+            let z = grip_seen + (now[k] - then[k]);
+            let gs = &mut self.grip[k];
+            let before = *gs;
+            let g = gs.update(z, r_grip, gate, 0.0);
+            let os = &mut self.object[k];
+            if held && before.known && os.known {
+                os.value += g - before.value;
             }
-        }
-        // Block: where it was seen (still), or where it was seen relative to the gripper,
-        // put at the gripper's estimate (held; that relative position does not age).
-        let mut object = [0.0f32; 3];
-        for (k, o) in object.iter_mut().enumerate() {
+            // Block: where it was seen (still), or where it was seen relative to the
+            // gripper, put at the gripper's estimate (held; that relative position does
+            // not age).
             let seen = input[OBJECT_POS.start + k];
             let (z, r) = if held {
-                let rel = seen - input[GRIP_POS.start + k];
-                (grip[k] + rel, var(c.object_pos_m) + var(c.grip_pos_m))
+                (g + (seen - grip_seen), r_held)
             } else {
-                (seen, var(c.object_pos_m))
+                (seen, r_object)
             };
-            *o = self.object[k].update(z, r, c.gate_sigmas, 0.0);
+            let o = os.update(z, r, gate, 0.0);
+            let rel = o - g;
+            out[GRIP_POS.start + k] = g;
+            out[OBJECT_POS.start + k] = o;
+            out[OBJECT_REL_POS.start + k] = rel;
+            let (rel_before, grip_before) = if fresh {
+                (rel, g)
+            } else {
+                (last.rel[k], last.grip[k])
+            };
+            out[OBJECT_VELP.start + k] = rel - rel_before;
+            out[GRIP_VELP.start + k] = g - grip_before;
+            last.rel[k] = rel;
+            last.grip[k] = g;
         }
         // Block yaw in the model frame: seen relative to the gripper's yaw of then.
-        let p = c.yaw_period;
-        let rel_yaw = if c.gripper_yaw {
-            let then = self.reckoned_yaw[age];
-            let z = fold(
-                input[OBJECT_YAW] + then + if held { turned } else { 0.0 },
+        let seen = input[OBJECT_YAW];
+        let z = if gripper_yaw {
+            fold(
+                seen + yaw_then + if held { yaw_now - yaw_then } else { 0.0 },
                 p,
-            );
-            let w = self
-                .object_yaw
-                .update(z, var(c.object_yaw_rad), c.gate_sigmas, p);
-            fold(w - self.reckoned_yaw[0], p)
+            )
         } else {
-            self.object_yaw
-                .update(input[OBJECT_YAW], var(c.object_yaw_rad), c.gate_sigmas, p)
+            seen
         };
-
-        let mut out = *input;
-        out[GRIP_POS].copy_from_slice(&grip);
-        out[OBJECT_POS].copy_from_slice(&object);
-        let rel: [f32; 3] = core::array::from_fn(|k| object[k] - grip[k]);
-        out[OBJECT_REL_POS].copy_from_slice(&rel);
+        let w = self.object_yaw.update(z, r_yaw, gate, p);
+        let rel_yaw = if gripper_yaw { fold(w - yaw_now, p) } else { w };
         out[OBJECT_YAW] = rel_yaw;
-        let fingers = [input[GRIPPER_STATE.start], input[GRIPPER_STATE.start + 1]];
-        let now = Derived {
-            rel,
-            grip,
-            rel_yaw,
-            fingers,
-        };
-        let before = self.last.unwrap_or(now);
-        for k in 0..3 {
-            out[OBJECT_VELP.start + k] = now.rel[k] - before.rel[k];
-            out[GRIP_VELP.start + k] = now.grip[k] - before.grip[k];
-        }
-        out[OBJECT_VELR.start + (OBJECT_YAW - OBJECT_ROT.start)] =
-            fold(now.rel_yaw - before.rel_yaw, p);
+        let yaw_before = if fresh { rel_yaw } else { last.rel_yaw };
+        out[OBJECT_VELR.start + (OBJECT_YAW - OBJECT_ROT.start)] = fold(rel_yaw - yaw_before, p);
+        last.rel_yaw = rel_yaw;
         for k in 0..2 {
-            out[GRIPPER_VEL.start + k] = now.fingers[k] - before.fingers[k];
+            let f = input[GRIPPER_STATE.start + k];
+            let before = if fresh { f } else { last.fingers[k] };
+            out[GRIPPER_VEL.start + k] = f - before;
+            last.fingers[k] = f;
         }
-        self.last = Some(now);
+        let (rel, fingers) = (last.rel, last.fingers);
         let width = fingers[0] + fingers[1];
-        self.held = width < c.held_width
-            && (rel[0] * rel[0] + rel[1] * rel[1]) < c.held_xy_m * c.held_xy_m
-            && libm::fabsf(rel[2]) < c.held_z_m;
-        out
+        self.held = width < held_width
+            && (rel[0] * rel[0] + rel[1] * rel[1]) < held_xy * held_xy
+            && libm::fabsf(rel[2]) < held_z;
     }
 
     /// Records the action sent this step: the dead reckoning and the filters' prediction
     /// advance one control step.
+    #[inline(never)]
     pub fn commanded(&mut self, action: &[f32; POLICY_ACTION_LEN]) {
-        let c = self.config;
-        let unit = |v: f32| {
-            if v.is_finite() {
-                v.clamp(-1.0, 1.0)
-            } else {
-                0.0
-            }
+        let c = &self.config;
+        let gain = c.pos_gain * c.pos_step;
+        let var = |s: f32| s * s;
+        let q_reckon = var(c.reckon_pos_m);
+        let held = self.held;
+        let (q_pos, q_yaw) = if held {
+            (var(c.held_pos_m), var(c.held_yaw_rad))
+        } else {
+            (var(c.still_pos_m), var(c.still_yaw_rad))
         };
-        let shift: [f32; 3] =
-            core::array::from_fn(|k| c.pos_gain * c.pos_step * unit(action[ACTION_POS.start + k]));
-        let mut yaw_now = self.reckoned_yaw[0];
-        if c.gripper_yaw {
+        let (gripper_yaw, period) = (c.gripper_yaw, c.yaw_period);
+        let yaw_then = self.reckoned_yaw[0];
+        let mut yaw_now = yaw_then;
+        if gripper_yaw {
             // max / min rather than clamp: no panic on a misconfigured limit.
             let limit = libm::fabsf(c.yaw_limit);
             self.yaw_command = (self.yaw_command + c.yaw_step * unit(action[ACTION_YAW]))
@@ -346,37 +371,33 @@ impl Estimator {
                 .min(limit);
             yaw_now += c.yaw_lag * (self.yaw_command - yaw_now);
         }
-        let turned = yaw_now - self.reckoned_yaw[0];
-        // From copies rather than by `copy_within`, which links a general `memmove` (0.8 KiB
-        // on Cortex-M) for 64 bytes; the same values either way.
-        let (old, old_yaw) = (self.reckoned, self.reckoned_yaw);
-        for (new, old) in self.reckoned[1..].iter_mut().zip(&old) {
-            *new = *old;
-        }
-        for (new, old) in self.reckoned_yaw[1..].iter_mut().zip(&old_yaw) {
-            *new = *old;
-        }
-        for (r, d) in self.reckoned[0].iter_mut().zip(shift) {
-            *r += d;
+        let turned = yaw_now - yaw_then;
+        // The delay line moves one step back (element by element: `copy_within` links a
+        // general `memmove`, 0.8 KiB on Cortex-M).
+        for i in (0..MAX_DELAY).rev() {
+            self.reckoned[i + 1] = self.reckoned[i];
+            self.reckoned_yaw[i + 1] = self.reckoned_yaw[i];
         }
         self.reckoned_yaw[0] = yaw_now;
         self.steps = self.steps.saturating_add(1).min(MAX_DELAY as u8);
-        let var = |s: f32| s * s;
-        let (q_pos, q_yaw) = if self.held {
-            (var(c.held_pos_m), var(c.held_yaw_rad))
-        } else {
-            (var(c.still_pos_m), var(c.still_yaw_rad))
-        };
-        for ((g, o), d) in self.grip.iter_mut().zip(&mut self.object).zip(shift) {
-            g.predict(d, var(c.reckon_pos_m));
-            o.predict(if self.held { d } else { 0.0 }, q_pos);
+        for k in 0..3 {
+            let d = gain * unit(action[ACTION_POS.start + k]);
+            self.reckoned[0][k] += d;
+            self.grip[k].predict(d, q_reckon);
+            self.object[k].predict(if held { d } else { 0.0 }, q_pos);
         }
-        let carried = if self.held && c.gripper_yaw {
-            turned
-        } else {
-            0.0
-        };
+        let carried = if held && gripper_yaw { turned } else { 0.0 };
         self.object_yaw.predict(carried, q_yaw);
-        self.object_yaw.value = fold(self.object_yaw.value, c.yaw_period);
+        self.object_yaw.value = fold(self.object_yaw.value, period);
+    }
+}
+
+/// An action entry clamped to [−1, 1]; non-finite entries count as 0.
+#[inline(never)]
+fn unit(v: f32) -> f32 {
+    if v.is_finite() {
+        v.clamp(-1.0, 1.0)
+    } else {
+        0.0
     }
 }
