@@ -130,6 +130,13 @@ struct Scalar {
 }
 
 impl Scalar {
+    /// Before the first measurement (a constant, so that [`Estimator::new`] is a fill).
+    const UNKNOWN: Scalar = Scalar {
+        value: 0.0,
+        variance: 0.0,
+        known: false,
+    };
+
     /// Adds `shift` (the model's motion) and `q` (its variance).
     fn predict(&mut self, shift: f32, q: f32) {
         self.value += shift;
@@ -165,8 +172,19 @@ pub fn fold(x: f32, period: f32) -> f32 {
     if period <= 0.0 || !x.is_finite() {
         return x;
     }
-    let r = x - period * libm::floorf(x / period);
+    let r = x - period * floor(x / period);
     if r > period / 2.0 { r - period } else { r }
+}
+
+/// `libm::floorf`, bit for bit, in fewer instructions: ±0, non-finite values and
+/// magnitudes from 2^23 up (already integers) are their own floor; below, truncation
+/// towards zero (exact) is one too large exactly for the negative non-integers.
+fn floor(q: f32) -> f32 {
+    if q == 0.0 || !(libm::fabsf(q) < 8_388_608.0) {
+        return q;
+    }
+    let t = q as i32 as f32;
+    if t > q { t - 1.0 } else { t }
 }
 
 /// The estimator's state for one episode. [`Estimator::reset`] at every episode start;
@@ -218,9 +236,9 @@ impl Estimator {
             reckoned_yaw: [0.0; MAX_DELAY + 1],
             yaw_command: 0.0,
             held: false,
-            grip: [Scalar::default(); 3],
-            object: [Scalar::default(); 3],
-            object_yaw: Scalar::default(),
+            grip: [Scalar::UNKNOWN; 3],
+            object: [Scalar::UNKNOWN; 3],
+            object_yaw: Scalar::UNKNOWN,
             last: None,
         }
     }

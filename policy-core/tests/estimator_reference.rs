@@ -549,3 +549,77 @@ fn the_estimator_computes_the_reference_bits() {
     assert!(delays.iter().all(|&n| n > 100), "{delays:?}");
     assert!(yaw_modes.iter().all(|&n| n > 1000), "{yaw_modes:?}");
 }
+
+#[test]
+fn fold_computes_the_reference_bits() {
+    let mut rng = Rng(0x5EED_0F01_D000_0002);
+    let periods = [
+        core::f32::consts::FRAC_PI_2,
+        core::f32::consts::PI,
+        core::f32::consts::TAU,
+        1.0,
+        0.0,
+        -1.0,
+        1e-30,
+        1e30,
+        f32::MIN_POSITIVE,
+        f32::from_bits(1),
+        f32::MAX,
+        f32::INFINITY,
+        f32::NAN,
+    ];
+    let specials = [
+        0.0,
+        -0.0,
+        f32::from_bits(1),
+        -f32::from_bits(1),
+        8_388_607.5,
+        -8_388_607.5,
+        8_388_608.0,
+        -8_388_608.0,
+        8_388_609.0,
+        -0.5,
+        0.5,
+        -1.0,
+        1.0,
+        f32::MAX,
+        f32::MIN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+    ];
+    let check = |x: f32, p: f32| {
+        assert_eq!(
+            policy_core::estimator::fold(x, p).to_bits(),
+            reference::fold(x, p).to_bits(),
+            "fold({x:e} = {:#x}, {p:e})",
+            x.to_bits()
+        );
+    };
+    for &p in &periods {
+        for &x in &specials {
+            check(x, p);
+            // Exact multiples of the period and their neighbours.
+            for m in [-3.0f32, -1.0, 1.0, 2.0, 1e7, -1e7] {
+                let y = m * p;
+                check(y, p);
+                check(f32::from_bits(y.to_bits().wrapping_add(1)), p);
+                check(f32::from_bits(y.to_bits().wrapping_sub(1)), p);
+            }
+        }
+        for _ in 0..200_000 {
+            check(f32::from_bits(rng.next() as u32), p);
+            check(rng.range(-20.0, 20.0), p);
+        }
+    }
+    // With period 1 the quotient is `x` itself: a sweep of every 61st bit pattern (every
+    // exponent, both signs) checks the floor inside `fold` directly.
+    for bits in (0..=u32::MAX).step_by(61) {
+        check(f32::from_bits(bits), 1.0);
+    }
+    for _ in 0..1_000_000 {
+        let p = f32::from_bits(rng.next() as u32);
+        check(f32::from_bits(rng.next() as u32), p);
+        check(rng.range(-10.0, 10.0), libm::fabsf(p) % 10.0);
+    }
+}
