@@ -180,11 +180,12 @@ pub fn fold(x: f32, period: f32) -> f32 {
 /// magnitudes from 2^23 up (already integers) are their own floor; below, truncation
 /// towards zero (exact) is one too large exactly for the negative non-integers.
 fn floor(q: f32) -> f32 {
-    if q == 0.0 || !(libm::fabsf(q) < 8_388_608.0) {
-        return q;
+    if q != 0.0 && libm::fabsf(q) < 8_388_608.0 {
+        let t = q as i32 as f32;
+        if t > q { t - 1.0 } else { t }
+    } else {
+        q
     }
-    let t = q as i32 as f32;
-    if t > q { t - 1.0 } else { t }
 }
 
 /// The estimator's state for one episode. [`Estimator::reset`] at every episode start;
