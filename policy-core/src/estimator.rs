@@ -263,6 +263,7 @@ impl Estimator {
     }
 
     /// The improved policy input for the input received this step.
+    #[inline(never)]
     pub fn estimate(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_INPUT_LEN] {
         let mut out = *input;
         self.estimate_into(input, &mut out);
@@ -272,7 +273,7 @@ impl Estimator {
     /// [`Estimator::estimate`] into `out`, which holds a copy of `input` (the entries that
     /// pass through). Each coordinate is computed as by the written-out passes it replaced
     /// (the same f32 operations in the same order; `tests/estimator_reference.rs`).
-    #[inline(never)]
+    #[inline(always)]
     fn estimate_into(
         &mut self,
         input: &[f32; POLICY_INPUT_LEN],
