@@ -399,7 +399,8 @@ impl Estimator {
             self.reckoned_yaw[i + 1] = self.reckoned_yaw[i];
         }
         self.reckoned_yaw[0] = yaw_now;
-        self.steps = self.steps.saturating_add(1).min(MAX_DELAY as u8);
+        // min(steps + 1, MAX_DELAY), without an overflow path.
+        self.steps = self.steps.min(MAX_DELAY as u8 - 1) + 1;
         for k in 0..3 {
             let d = gain * unit(action[ACTION_POS.start + k]);
             self.reckoned[0][k] += d;
