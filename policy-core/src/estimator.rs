@@ -266,19 +266,15 @@ impl Estimator {
     #[inline(never)]
     pub fn estimate(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> [f32; POLICY_INPUT_LEN] {
         let mut out = *input;
-        self.estimate_into(input, &mut out);
+        self.estimate_into(&mut out);
         out
     }
 
-    /// [`Estimator::estimate`] into `out`, which holds a copy of `input` (the entries that
-    /// pass through). Each coordinate is computed as by the written-out passes it replaced
+    /// [`Estimator::estimate`] in place: `out` holds the input, and each entry is read
+    /// before it is overwritten. Each coordinate is computed as by the written-out passes it replaced
     /// (the same f32 operations in the same order; `tests/estimator_reference.rs`).
     #[inline(always)]
-    fn estimate_into(
-        &mut self,
-        input: &[f32; POLICY_INPUT_LEN],
-        out: &mut [f32; POLICY_INPUT_LEN],
-    ) {
+    fn estimate_into(&mut self, out: &mut [f32; POLICY_INPUT_LEN]) {
         let c = &self.config;
         let (gate, p, gripper_yaw) = (c.gate_sigmas, c.yaw_period, c.gripper_yaw);
         let var = |s: f32| s * s;
@@ -304,7 +300,7 @@ impl Estimator {
         for k in 0..3 {
             // Gripper: measured then, plus the dead-reckoned motion since. A held block
             // keeps its place relative to the gripper through the gripper's correction.
-            let grip_seen = input[GRIP_POS.start + k];
+            let grip_seen = out[GRIP_POS.start + k];
             let z = grip_seen + (now[k] - then[k]);
             let gs = &mut self.grip[k];
             let before = *gs;
@@ -316,7 +312,7 @@ impl Estimator {
             // Block: where it was seen (still), or where it was seen relative to the
             // gripper, put at the gripper's estimate (held; that relative position does
             // not age).
-            let seen = input[OBJECT_POS.start + k];
+            let seen = out[OBJECT_POS.start + k];
             let (z, r) = if held {
                 (g + (seen - grip_seen), r_held)
             } else {
@@ -338,7 +334,7 @@ impl Estimator {
             last.grip[k] = g;
         }
         // Block yaw in the model frame: seen relative to the gripper's yaw of then.
-        let seen = input[OBJECT_YAW];
+        let seen = out[OBJECT_YAW];
         let z = if gripper_yaw {
             fold(
                 seen + yaw_then + if held { yaw_now - yaw_then } else { 0.0 },
@@ -354,7 +350,7 @@ impl Estimator {
         out[OBJECT_VELR.start + (OBJECT_YAW - OBJECT_ROT.start)] = fold(rel_yaw - yaw_before, p);
         last.rel_yaw = rel_yaw;
         for k in 0..2 {
-            let f = input[GRIPPER_STATE.start + k];
+            let f = out[GRIPPER_STATE.start + k];
             let before = if fresh { f } else { last.fingers[k] };
             out[GRIPPER_VEL.start + k] = f - before;
             last.fingers[k] = f;
