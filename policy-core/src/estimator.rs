@@ -34,8 +34,8 @@
 //!
 //! Part of the runtime: `f32`, fixed-size arrays, no allocation, no panics (non-finite
 //! inputs are not folded into the state), and [`Estimator`]'s state is [`STATE_BYTES`]
-//! bytes. Beyond arithmetic it needs only `floor` and `abs`, both exact (libm's), so it
-//! computes the same bits on every target.
+//! bytes. Beyond arithmetic it needs only `floor` (its own, by truncation: the bits of
+//! libm's) and `abs` (libm's), both exact, so it computes the same bits on every target.
 
 use crate::layout::{
     ACTION_POS, ACTION_YAW, GRIP_POS, GRIP_VELP, GRIPPER_STATE, GRIPPER_VEL, OBJECT_POS,
