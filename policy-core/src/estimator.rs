@@ -287,7 +287,7 @@ impl Estimator {
         let (held_width, held_xy, held_z) = (c.held_width, c.held_xy_m, c.held_z_m);
         let age = self.age();
         let held = self.held;
-        let (now, then) = (self.reckoned[0], self.reckoned[age.min(MAX_DELAY)]);
+        let (now, then) = (&self.reckoned[0], &self.reckoned[age.min(MAX_DELAY)]);
         let (yaw_now, yaw_then) = (self.reckoned_yaw[0], self.reckoned_yaw[age.min(MAX_DELAY)]);
         // The velocities' previous estimate: the current one on the episode's first step.
         let fresh = self.last.is_none();
