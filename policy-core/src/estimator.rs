@@ -152,18 +152,21 @@ impl Scalar {
         let innovation = fold(z - self.value, wrap);
         let s = self.variance + r;
         let outlier = innovation * innovation > gate_sigmas * gate_sigmas * s;
-        if !self.known || outlier || s <= 0.0 || !s.is_finite() {
-            *self = Scalar {
-                value: z,
-                variance: r,
-                known: true,
-            };
+        let (value, variance) = if !self.known || outlier || s <= 0.0 || !s.is_finite() {
+            (z, r)
         } else {
             let k = self.variance / s;
-            self.value = fold(self.value + k * innovation, wrap);
-            self.variance *= 1.0 - k;
-        }
-        self.value
+            (
+                fold(self.value + k * innovation, wrap),
+                self.variance * (1.0 - k),
+            )
+        };
+        *self = Scalar {
+            value,
+            variance,
+            known: true,
+        };
+        value
     }
 }
 
@@ -349,12 +352,11 @@ impl Estimator {
         let yaw_before = if fresh { rel_yaw } else { last.rel_yaw };
         out[OBJECT_VELR.start + (OBJECT_YAW - OBJECT_ROT.start)] = fold(rel_yaw - yaw_before, p);
         last.rel_yaw = rel_yaw;
-        for k in 0..2 {
-            let f = out[GRIPPER_STATE.start + k];
-            let before = if fresh { f } else { last.fingers[k] };
-            out[GRIPPER_VEL.start + k] = f - before;
-            last.fingers[k] = f;
-        }
+        let fingers = [out[GRIPPER_STATE.start], out[GRIPPER_STATE.start + 1]];
+        let before = if fresh { fingers } else { last.fingers };
+        out[GRIPPER_VEL.start] = fingers[0] - before[0];
+        out[GRIPPER_VEL.start + 1] = fingers[1] - before[1];
+        last.fingers = fingers;
         let (rel, fingers) = (last.rel, last.fingers);
         let width = fingers[0] + fingers[1];
         self.held = width < held_width
