@@ -170,8 +170,8 @@ fn the_expert_on_the_observation_differs_from_the_true_state_only_under_noise() 
 }
 
 /// A deployed blob behind the estimator is the shipped policy wrapped in the estimator
-/// configured for the profile's sensor, episode for episode, and not the blob on the raw
-/// sensor (what the estimator does is tested in sim-harness).
+/// configured for the profile's sensor, episode for episode (that the wrapped policy sees
+/// the estimate, not the sensor, is tested in sim-harness's `conditions` tests).
 #[test]
 fn a_blob_behind_the_estimator_is_the_policy_behind_the_profiles_estimator() {
     let c = config(6, 1);
@@ -197,11 +197,6 @@ fn a_blob_behind_the_estimator_is_the_policy_behind_the_profiles_estimator() {
     .unwrap();
     assert_eq!(behind.len(), 6);
     assert_eq!(behind, direct);
-    let shipped = cell(Subject::Blob {
-        blob: 0,
-        schedule: trainer::a3c::Schedule::EveryStep,
-    });
-    assert_ne!(behind, shipped);
 }
 
 /// Under `ideal` the estimator keeps the sensor's positions and yaw (to f32 rounding), and
