@@ -68,17 +68,13 @@ impl Front for Direct {
 
 /// policy-core's state estimator (delay compensation from the commanded actions,
 /// per-coordinate Kalman filters).
-/// Out of line: called from several places, and every inlined copy costs flash.
 impl Front for Estimator {
-    #[inline(never)]
     fn estimate(&mut self, input: &[f32; OBS_LEN]) -> [f32; OBS_LEN] {
         Estimator::estimate(self, input)
     }
-    #[inline(never)]
     fn commanded(&mut self, action: &[f32; ACTION_LEN]) {
         Estimator::commanded(self, action)
     }
-    #[inline(never)]
     fn reset(&mut self) {
         Estimator::reset(self)
     }
