@@ -35,6 +35,7 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
         },
         train_profile: Profile::ideal(),
         train_perturbation: Perturbation::None,
+        ideal_share: 0.0,
         eval_every: 5,
         periodic_eval_episodes: 4,
         evidence_offset: 10_000,
@@ -132,6 +133,7 @@ fn trainer_all_writes_a_run_directory_that_loads_back() {
             offset: 0,
             threads: 1,
             profile: Profile::ideal(),
+            perturbation: sim_harness::conditions::Perturbation::None,
         }
         .report(&bytes)
         .expect("evaluation");

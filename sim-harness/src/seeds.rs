@@ -23,6 +23,10 @@ pub enum Stream {
     Dynamics,
     /// When and where a knock moves the block, per episode.
     Knock,
+    /// Whether a training episode is knocked (a run that knocks a share of them).
+    TrainingKnock,
+    /// Whether a training episode runs under the ideal counterpart of the run's profile.
+    TrainingIdeal,
 }
 
 impl Stream {
@@ -35,12 +39,23 @@ impl Stream {
             Stream::Sensor => 0x7365_6E73_6F72,
             Stream::Dynamics => 0x6479_6E61_6D6F,
             Stream::Knock => 0x006B_6E6F_636B,
+            // ASCII "tknock", "tideal".
+            Stream::TrainingKnock => 0x746B_6E6F_636B,
+            Stream::TrainingIdeal => 0x7469_6465_616C,
         }
     }
 
     /// The seed of this stream under `seed`.
     pub const fn of(self, seed: u64) -> u64 {
         seed ^ self.salt()
+    }
+
+    /// Whether the episode seeded `episode_seed` is among the `share` (0 to 1) of episodes
+    /// this stream picks: an independent draw per episode, the same on any thread count.
+    pub fn picks(self, episode_seed: u64, share: f64) -> bool {
+        share >= 1.0
+            || (share > 0.0
+                && ChaCha8Rng::seed_from_u64(self.of(episode_seed)).random::<f64>() < share)
     }
 }
 

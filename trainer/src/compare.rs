@@ -90,6 +90,7 @@ pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
                 offset: 0,
                 threads,
                 profile: Profile::ideal(),
+                perturbation: sim_harness::conditions::Perturbation::None,
             };
             let hook = |model: &Model, _head: Head| -> Result<f64> {
                 Ok(evaluation(eval_episodes)
@@ -105,6 +106,7 @@ pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
                 seed,
                 profile: Profile::ideal(),
                 perturbation: Perturbation::None,
+                ideal_share: 0.0,
             })?;
             trainer.train(&BcHooks::eval(eval_every, &hook), None)?;
             let final_success = evaluation(final_episodes)

@@ -70,6 +70,8 @@ pub struct Evaluation<'a> {
     /// What the policy sees and how the world behaves (`Profile::ideal()`: the simulator
     /// as it is).
     pub profile: Profile,
+    /// What happens on top of the profile (`Perturbation::None` for the task itself).
+    pub perturbation: Perturbation,
 }
 
 impl Evaluation<'_> {
@@ -108,11 +110,8 @@ impl Evaluation<'_> {
             Sequencing::Head(head) => rollout::Sequencing::Head(head),
             Sequencing::Expert(_) => rollout::Sequencing::Selector(&expert_phase),
         };
-        let conditions = rollout::Conditions::new(
-            self.profile.clone(),
-            Perturbation::None,
-            self.scene.object(),
-        );
+        let conditions =
+            rollout::Conditions::new(self.profile.clone(), self.perturbation, self.scene.object());
         Ok(rollout::run_episodes_until_failures(
             self.scene,
             self.task,

@@ -20,3 +20,4 @@ pub mod stats;
 pub mod stopping;
 pub mod sweep;
 pub mod table;
+pub mod training_conditions;

@@ -73,6 +73,12 @@ struct Train {
     /// stay unperturbed.
     #[arg(long, default_value = "none")]
     train_perturb: Perturbation,
+    /// The share of training episodes, in every stage, run under the ideal counterpart of
+    /// the train profile (the estimator kept in front when it has one), so a policy
+    /// trained under noise also meets an exact sensor; evaluations stay under the profile
+    /// [default: 0].
+    #[arg(long, default_value_t = 0.0, value_parser = parse_share)]
+    ideal_share: f64,
     /// Discount of the choreographer [default: 0.5 for dense rewards, which are immediate;
     /// 0.99 for sparse ones, which must reach back across the episode].
     #[arg(long)]
@@ -94,6 +100,11 @@ struct Train {
     /// sparse ones].
     #[arg(long)]
     run_budget: Option<usize>,
+    /// The share of the choreographer's training episodes in which the block is knocked out
+    /// of the gripper after the lift (spread evenly; its evaluations stay unperturbed), so
+    /// the arbiter learns to re-select approach after a knock [default: 0].
+    #[arg(long, default_value_t = 0.0, value_parser = parse_share)]
+    choreographer_knocks: f64,
     /// The choreographer's learning rate falls linearly to this fraction of its start at
     /// the end of its budget; 1 keeps it constant [default: 1].
     #[arg(long)]
@@ -183,6 +194,10 @@ enum Command {
         /// The conditions of the evaluation (ideal, realistic, harsh).
         #[arg(long, default_value = "ideal", value_parser = parse_profile)]
         profile: Profile,
+        /// none | knock: after the lift the block is knocked to a random spot on the table
+        /// (episodes then last 100 steps).
+        #[arg(long, default_value = "none")]
+        perturb: Perturbation,
     },
     /// `trainer all` on each seed of a range (one run directory each, resumable), then
     /// sweep.csv, sweep.md and sweep.svg of what each seed shipped.
@@ -247,6 +262,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         schedule: train.schedule,
         persistence: train.persistence.unwrap_or(defaults.persistence),
         stop_rule: train.stop_rule,
+        knock_share: train.choreographer_knocks,
         ..defaults
     };
     let config = RunConfig {
@@ -260,6 +276,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         a3c,
         train_profile: train.train_profile,
         train_perturbation: train.train_perturb,
+        ideal_share: train.ideal_share,
         eval_every: train.eval_every,
         periodic_eval_episodes: train.periodic_eval_episodes,
         evidence_offset: train.evidence_offset,
@@ -362,13 +379,13 @@ fn eval_run(
     (blob, checkpoint): (Option<PathBuf>, Option<PathBuf>),
     episodes: usize,
     sequencing: &str,
-    (render, profile): (Option<PathBuf>, Profile),
+    (render, profile, perturbation): (Option<PathBuf>, Profile, Perturbation),
 ) -> Result<()> {
     use policy_core::arch::{Head, ModelKind};
-    if render.is_some() && !profile.is_ideal() {
+    if render.is_some() && (!profile.is_ideal() || perturbation != Perturbation::None) {
         return Err(TrainError::Usage(
-            "--render replays ideal episodes only; render a profile with `sim-harness render \
-             --profile`"
+            "--render replays ideal, unperturbed episodes only; render a profile with \
+             `sim-harness render --profile`"
                 .into(),
         ));
     }
@@ -407,6 +424,7 @@ fn eval_run(
         offset: 0,
         threads: threads(common.threads),
         profile,
+        perturbation,
     }
     .results(&bytes)?;
     let report = trainer::expert_eval::report(common.task, common.object, true, &results);
@@ -541,12 +559,13 @@ fn run(cli: Cli) -> Result<()> {
             sequencing,
             render,
             profile,
+            perturb,
         } => eval_run(
             common,
             (blob, checkpoint),
             episodes,
             &sequencing,
-            (render, profile),
+            (render, profile, perturb),
         ),
         Command::Sweep {
             seeds,
@@ -579,6 +598,14 @@ fn main() -> ExitCode {
             eprintln!("trainer: error: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// A share between 0 and 1 (`--choreographer-knocks`).
+fn parse_share(text: &str) -> std::result::Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(share) if (0.0..=1.0).contains(&share) => Ok(share),
+        _ => Err(format!("`{text}` is not a share between 0 and 1")),
     }
 }
 

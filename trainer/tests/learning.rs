@@ -50,6 +50,7 @@ fn bc_trainer(
         seed,
         profile: Profile::ideal(),
         perturbation: Perturbation::None,
+        ideal_share: 0.0,
     })
     .expect("bc")
 }
@@ -84,6 +85,7 @@ fn choreographer(
         first_episode,
         threads: 1,
         profile: Profile::ideal(),
+        ideal_share: 0.0,
     };
     a3c::train(&setup, model, &A3cHooks::none(), None).expect("a3c")
 }
@@ -270,6 +272,7 @@ fn heads_check<'a>(
             offset: 10_000,
             threads: 1,
             profile: Profile::ideal(),
+            perturbation: sim_harness::conditions::Perturbation::None,
         }
         .report(&blob)?;
         Ok(rule.judge(report.successes(), report.episodes)?)
@@ -380,6 +383,7 @@ fn a_pass_stops_the_choreographer_only_once_a_fresh_confirmation_holds_it() {
         first_episode: 0,
         threads: 1,
         profile: Profile::ideal(),
+        ideal_share: 0.0,
     };
     let result = a3c::train(&setup, &model, &A3cHooks::eval(2, &eval), None).expect("a3c");
     assert_eq!(*seen.lock().expect("lock"), vec![0, 1]);

@@ -43,6 +43,7 @@ fn config(dir: &Path) -> RunConfig {
         },
         train_profile: Profile::ideal(),
         train_perturbation: Perturbation::None,
+        ideal_share: 0.0,
         eval_every: 10,
         periodic_eval_episodes: 4,
         evidence_offset: 10_000,

@@ -235,6 +235,16 @@ impl Profile {
         }
     }
 
+    /// The ideal conditions behind this profile's controller: the simulator as it is, with
+    /// the estimator in front when this profile has one (what a controller built for this
+    /// profile meets on an exact, immediate sensor).
+    pub fn ideal_counterpart(&self) -> Profile {
+        match self.estimator {
+            true => Profile::ideal().with_estimator(),
+            false => Profile::ideal(),
+        }
+    }
+
     /// Whether two profiles describe the same conditions (names aside).
     pub fn same_conditions(&self, other: &Profile) -> bool {
         self.sensor == other.sensor

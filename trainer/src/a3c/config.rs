@@ -104,6 +104,12 @@ pub struct A3cConfig {
     pub self_imitation: f64,
     /// Successful episodes kept for self-imitation (the most recent ones).
     pub self_imitation_buffer: usize,
+    /// The share of training episodes in which the block is knocked out of the gripper
+    /// after the lift (drawn per episode), so the arbiter meets the states after a knock
+    /// and learns to re-select approach (0: none). Configurations written before it
+    /// existed read as 0.
+    #[serde(default)]
+    pub knock_share: f64,
 }
 
 fn constant_lr() -> f64 {
@@ -136,6 +142,7 @@ impl Default for A3cConfig {
             persistence: 0.0,
             self_imitation: 0.0,
             self_imitation_buffer: 64,
+            knock_share: 0.0,
         }
     }
 }

@@ -80,6 +80,8 @@ pub struct A3cSetup<'a> {
     /// The conditions training episodes run under (the arbiter and heads see the
     /// profile's sensor output; the dense reward comes from the true state).
     pub profile: Profile,
+    /// The share of training episodes under the profile's ideal counterpart instead.
+    pub ideal_share: f64,
 }
 
 /// The generator of `worker` in a fresh run.

@@ -9,8 +9,6 @@ use candle_core::backprop::GradStore;
 use policy_core::arch::Part;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use sim_harness::conditions::Perturbation;
-use sim_harness::rollout::Conditions;
 use sim_harness::seeds::train_episode_seed;
 use sim_harness::{FetchEnv, RewardKind};
 
@@ -22,6 +20,7 @@ use super::{A3cHooks, A3cSetup};
 use crate::error::Result;
 use crate::model::Model;
 use crate::optim::ResumableAdamW;
+use crate::training_conditions::TrainingConditions;
 
 /// What every worker of one A3C run shares.
 pub(super) struct Shared<'a> {
@@ -47,11 +46,8 @@ pub(super) fn worker_loop(
 ) -> Result<()> {
     let config = setup.config;
     let mut env = FetchEnv::new(setup.scene, setup.task, RewardKind::Sparse)?;
-    let mut conditions = Conditions::new(
-        setup.profile.clone(),
-        Perturbation::None,
-        setup.scene.object(),
-    );
+    let mut conditions =
+        TrainingConditions::new(&setup.profile, setup.ideal_share, setup.scene.object());
     while !shared.stop.load(Ordering::SeqCst) {
         let index = shared.next_episode.fetch_add(1, Ordering::SeqCst);
         if index >= config.budget {
@@ -61,7 +57,7 @@ pub(super) fn worker_loop(
         let persistence = config.persistence_at(index);
         let (traj, t_env) = rollout(
             shared.model,
-            (&mut env, &mut conditions),
+            (&mut env, conditions.episode(seed, config.knock_share)),
             setup.expert,
             config,
             persistence,

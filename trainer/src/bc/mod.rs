@@ -24,7 +24,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sim_harness::conditions::{Perturbation, Profile};
-use sim_harness::rollout::Conditions;
 use sim_harness::seeds::train_episode_seed;
 use sim_harness::{FetchEnv, Scene, Task};
 
@@ -38,6 +37,7 @@ use crate::model::Model;
 use crate::optim::ResumableAdamW;
 use crate::resume::Tensors;
 use crate::stopping::Verdict;
+use crate::training_conditions::TrainingConditions;
 use checkpoint::PendingStage;
 use episode::Dagger;
 use update::{Datasets, FeatureCache, Update, normaliser};
@@ -86,6 +86,8 @@ pub struct BcSetup<'a> {
     pub profile: Profile,
     /// What happens to the pipeline stage's episodes on top of the profile (knocks).
     pub perturbation: Perturbation,
+    /// The share of training episodes under the profile's ideal counterpart instead.
+    pub ideal_share: f64,
 }
 
 /// Behaviour cloning state for one run.
@@ -96,7 +98,7 @@ pub struct BcTrainer {
     pub expert: Expert,
     pub model: Model,
     env: FetchEnv,
-    conditions: Conditions,
+    conditions: TrainingConditions,
     /// Knocks (or none) in the pipeline stage's episodes; the per-head stages, which
     /// also train the shared features, stay unperturbed.
     perturbation: Perturbation,
@@ -146,8 +148,9 @@ impl BcTrainer {
             seed,
             profile,
             perturbation,
+            ideal_share,
         } = setup;
-        let conditions = Conditions::new(profile, Perturbation::None, scene.object());
+        let conditions = TrainingConditions::new(&profile, ideal_share, scene.object());
         let env = FetchEnv::new(scene, task, sim_harness::RewardKind::Sparse)?;
         Ok(BcTrainer {
             task,
@@ -378,11 +381,12 @@ impl BcTrainer {
             &mut self.rng,
             &mut self.data,
         );
-        self.conditions.perturbation = match self.composing {
-            true => self.perturbation,
-            false => Perturbation::None,
+        let knock_share = match (self.composing, self.perturbation) {
+            (true, Perturbation::Knock) => 1.0,
+            _ => 0.0,
         };
-        let (success, env_time_s) = agent.run(&mut self.env, seed, &mut self.conditions)?;
+        let conditions = self.conditions.episode(seed, knock_share);
+        let (success, env_time_s) = agent.run(&mut self.env, seed, conditions)?;
         self.env_time_s += env_time_s;
         Ok(success)
     }

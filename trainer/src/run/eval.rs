@@ -78,6 +78,7 @@ impl Evaluator<'_> {
             offset,
             threads: self.config.threads,
             profile: self.config.train_profile.clone(),
+            perturbation: sim_harness::conditions::Perturbation::None,
         };
         let report = EvalReport::from_results(&evaluation.results_until(blob, max_failures)?);
         self.clock

@@ -52,6 +52,11 @@ pub struct RunConfig {
     /// learn (3.6 % shipped on seed 1 either way), and the stopping evidence keeps
     /// measuring the task itself (`trainer robustness` measures the recovery).
     pub train_perturbation: Perturbation,
+    /// The share of training episodes, in every stage, run under the profile's ideal
+    /// counterpart (`--ideal-share`; the estimator stays in front when the profile has
+    /// one), so a policy trained under noise also meets the exact sensor. Evaluations stay
+    /// under the profile.
+    pub ideal_share: f64,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     pub eval_every: usize,
     pub periodic_eval_episodes: usize,
@@ -118,6 +123,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         seed: config.seed,
         profile: config.train_profile.clone(),
         perturbation: config.train_perturbation,
+        ideal_share: config.ideal_share,
     };
 
     let bc = stages::behaviours(setup, snapshot.as_ref(), &eval)?;

@@ -28,6 +28,12 @@ pub struct Summary {
     pub profile: sim_harness::conditions::Profile,
     /// What happened to its training episodes on top of the profile (`--train-perturb`).
     pub train_perturbation: sim_harness::conditions::Perturbation,
+    /// The share of training episodes under the profile's ideal counterpart
+    /// (`--ideal-share`).
+    pub ideal_share: f64,
+    /// The share of the choreographer's training episodes that were knocked
+    /// (`--choreographer-knocks`).
+    pub choreographer_knocks: f64,
     /// Every training episode, warm-up included (the sum of `train_episodes_by_stage`).
     pub train_episodes_total: usize,
     pub train_episodes_by_stage: StageEpisodes,
@@ -92,6 +98,8 @@ impl Summary {
             threads: config.threads,
             profile: config.train_profile.clone(),
             train_perturbation: config.train_perturbation,
+            ideal_share: config.ideal_share,
+            choreographer_knocks: config.a3c.knock_share,
             train_episodes_total: episodes.total(),
             train_episodes_by_stage: episodes,
             eval_episodes: shipped.f32_eval.episodes,

@@ -145,6 +145,7 @@ pub fn choreographer(
         first_episode: bc.episodes_used,
         threads: config.threads,
         profile: config.train_profile.clone(),
+        ideal_share: config.ideal_share,
     };
     let resume = snapshot.and_then(|s| s.progress.choreo.as_ref().map(|c| (c, &s.tensors)));
     let mut result = a3c::train(
