@@ -72,8 +72,20 @@ fn choreographer(
     seed: u64,
     first_episode: usize,
 ) -> a3c::ChoreoResult {
+    knocked_choreographer(scene, expert, model, (budget, seed, first_episode), 0.0)
+}
+
+/// [`choreographer`] with a share `knock_share` of its episodes knocked.
+fn knocked_choreographer(
+    scene: &Scene,
+    expert: &Expert,
+    model: &Model,
+    (budget, seed, first_episode): (usize, u64, usize),
+    knock_share: f64,
+) -> a3c::ChoreoResult {
     let config = A3cConfig {
         budget,
+        knock_share,
         ..A3cConfig::default()
     };
     let setup = A3cSetup {
@@ -245,6 +257,20 @@ fn one_a3c_worker_trains_every_episode_in_order_and_only_the_arbiter_changes() {
         model.snapshot(Part::Head(Head::Grasp)).expect("snapshot")
     );
     assert_ne!(arbiter, model.snapshot(Part::Arbiter).expect("snapshot"));
+}
+
+#[test]
+fn a_knocked_choreographer_trains_on_the_longer_knocked_episodes() {
+    // A knocked episode lasts KNOCK_EPISODE_STEPS, so the arbiter meets the states after
+    // the knock; one decision per step.
+    let (scene, expert) = scene_and_expert();
+    let knocked = knocked_choreographer(&scene, &expert, &random_model(4), (3, 2, 30), 1.0);
+    let plain = knocked_choreographer(&scene, &expert, &random_model(4), (3, 2, 30), 0.0);
+    for (l, p) in knocked.log.iter().zip(&plain.log) {
+        assert_eq!(l.decisions, sim_harness::conditions::KNOCK_EPISODE_STEPS);
+        assert_eq!(p.decisions, sim_harness::env::MAX_EPISODE_STEPS);
+    }
+    assert_eq!(knocked.log.len(), 3);
 }
 
 /// A heads check as the run builds it: the model's behaviours sequenced by the expert,
