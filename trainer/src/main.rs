@@ -69,8 +69,8 @@ struct Train {
     train_profile: Profile,
     /// none | knock: knock the block out of the gripper in every episode of behaviour
     /// cloning's pipeline stage (which then lasts 100 steps), taught by an expert that
-    /// recovers from knocks; the per-head stages, the choreographer and the evaluations
-    /// stay unperturbed.
+    /// recovers from knocks; the per-head stages and the evaluations stay unperturbed (the
+    /// choreographer's episodes: `--choreographer-knocks`).
     #[arg(long, default_value = "none")]
     train_perturb: Perturbation,
     /// The share of training episodes, in every stage, run under the ideal counterpart of

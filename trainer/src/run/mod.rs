@@ -47,10 +47,10 @@ pub struct RunConfig {
     /// sequenced by the expert, DAgger on all of them) is knocked, so the heads learn the
     /// states after a knock from an expert that recovers from them
     /// ([`ExpertConfig::teaching`]). The per-head stages (which train the shared
-    /// features), the choreographer and every evaluation stay unperturbed: knocking every
-    /// behaviour-cloning episode, or the choreographer's too, left the arbiter unable to
-    /// learn (3.6 % shipped on seed 1 either way), and the stopping evidence keeps
-    /// measuring the task itself (`trainer robustness` measures the recovery).
+    /// features) and every evaluation stay unperturbed: knocking every behaviour-cloning
+    /// episode left the arbiter unable to learn (3.6 % shipped on seed 1), and the stopping
+    /// evidence keeps measuring the task itself (`trainer robustness` measures the
+    /// recovery). The choreographer's episodes are knocked by [`A3cConfig::knock_share`].
     pub train_perturbation: Perturbation,
     /// The share of training episodes, in every stage, run under the profile's ideal
     /// counterpart (`--ideal-share`; the estimator stays in front when the profile has
