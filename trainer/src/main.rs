@@ -105,6 +105,11 @@ struct Train {
     /// the arbiter learns to re-select approach after a knock [default: 0].
     #[arg(long, default_value_t = 0.0, value_parser = parse_share)]
     choreographer_knocks: f64,
+    /// With `--choreographer-knocks`, a pass of the choreographer's stopping rule counts
+    /// only once the lower confidence bound of its success on knocked stopping episodes
+    /// reaches this (the knock gate).
+    #[arg(long, default_value_t = A3cConfig::default().knock_threshold, value_parser = parse_share)]
+    knock_threshold: f64,
     /// The choreographer's learning rate falls linearly to this fraction of its start at
     /// the end of its budget; 1 keeps it constant [default: 1].
     #[arg(long)]
@@ -263,6 +268,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         persistence: train.persistence.unwrap_or(defaults.persistence),
         stop_rule: train.stop_rule,
         knock_share: train.choreographer_knocks,
+        knock_threshold: train.knock_threshold,
         ..defaults
     };
     let config = RunConfig {

@@ -208,6 +208,24 @@ pub struct Verdict {
     pub stops: bool,
 }
 
+impl Verdict {
+    /// This verdict as it counts when a pass must also clear a second rule (a gate): a
+    /// pass is kept only if `gate`, run only on a pass, stops too; a refusal by the gate
+    /// keeps this evidence but does not stop.
+    ///
+    /// # Errors
+    /// Whatever `gate` fails with.
+    pub fn gated_by<E>(self, gate: impl FnOnce() -> Result<Verdict, E>) -> Result<Verdict, E> {
+        match self.stops {
+            true => Ok(Verdict {
+                stops: gate()?.stops,
+                ..self
+            }),
+            false => Ok(self),
+        }
+    }
+}
+
 /// A periodic evaluation under a rule whose passes are confirmed: the verdict on the
 /// stopping episodes, and the confirmation's when the screen passed and one ran.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -392,5 +410,47 @@ impl StoppingRule {
             episodes,
             lower_bound,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn verdict(successes: usize, episodes: usize, threshold: f64) -> Verdict {
+        StoppingRule::new(threshold, 0.95)
+            .and_then(|rule| rule.judge(successes, episodes))
+            .expect("a valid rule")
+    }
+
+    #[test]
+    fn a_gated_pass_stops_only_when_the_gate_passes_and_a_refusal_never_runs_it() {
+        let pass = verdict(300, 300, 0.99);
+        let refusal = verdict(290, 300, 0.99);
+        assert!(pass.stops && !refusal.stops);
+        let gate_pass = verdict(296, 300, 0.95);
+        let gate_refusal = verdict(280, 300, 0.95);
+        assert!(gate_pass.stops && !gate_refusal.stops);
+
+        let kept = pass
+            .gated_by(|| Ok::<_, StoppingError>(gate_refusal))
+            .expect("gate");
+        assert!(!kept.stops, "a pass the gate refuses does not stop");
+        assert_eq!(kept.evidence, pass.evidence, "but keeps its own evidence");
+        let stops = pass
+            .gated_by(|| Ok::<_, StoppingError>(gate_pass))
+            .expect("gate");
+        assert_eq!(stops, pass);
+        let mut ran = false;
+        let refused = refusal
+            .gated_by(|| {
+                ran = true;
+                Ok::<_, StoppingError>(gate_pass)
+            })
+            .expect("gate");
+        assert_eq!(refused, refusal);
+        assert!(!ran, "the gate runs only on a pass");
+        let failing = pass.gated_by(|| Err("simulator"));
+        assert_eq!(failing, Err("simulator"));
     }
 }

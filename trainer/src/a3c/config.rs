@@ -110,10 +110,20 @@ pub struct A3cConfig {
     /// existed read as 0.
     #[serde(default)]
     pub knock_share: f64,
+    /// With knocked training episodes, a pass of the stopping rule counts only once the
+    /// arbiter also recovers from knocks: on knocked stopping episodes, the lower
+    /// confidence bound (at `stop_confidence`) of its success must reach this
+    /// ([`A3cConfig::knock_gate`]). Configurations written before it existed read as 0.95.
+    #[serde(default = "knock_gate_default")]
+    pub knock_threshold: f64,
 }
 
 fn constant_lr() -> f64 {
     1.0
+}
+
+fn knock_gate_default() -> f64 {
+    0.95
 }
 
 impl Default for A3cConfig {
@@ -143,6 +153,7 @@ impl Default for A3cConfig {
             self_imitation: 0.0,
             self_imitation_buffer: 64,
             knock_share: 0.0,
+            knock_threshold: knock_gate_default(),
         }
     }
 }
@@ -215,6 +226,19 @@ impl A3cConfig {
     /// [`StoppingError`] for a threshold or confidence outside (0, 1).
     pub fn stopping_rule(&self) -> Result<StoppingRule, StoppingError> {
         StoppingRule::new(self.threshold, self.stop_confidence)
+    }
+
+    /// The rule knocked stopping episodes must pass before a pass of
+    /// [`A3cConfig::stopping_rule`] counts; `None` when training is not knocked (the
+    /// stopping evidence alone then decides, as before).
+    ///
+    /// # Errors
+    /// [`StoppingError`] for a threshold or confidence outside (0, 1).
+    pub fn knock_gate(&self) -> Result<Option<StoppingRule>, StoppingError> {
+        match self.knock_share > 0.0 {
+            true => StoppingRule::new(self.knock_threshold, self.stop_confidence).map(Some),
+            false => Ok(None),
+        }
     }
 
     /// The defaults for `reward`, in one place. Dense (the `Default`): short horizon

@@ -7,6 +7,7 @@ use std::time::Instant;
 use export::{Checkpoint, Meta, Precision};
 use policy_core::arch::{Head, ModelKind};
 use sim_harness::Scene;
+use sim_harness::conditions::Perturbation;
 
 use super::RunConfig;
 use super::record::Checkpointer;
@@ -55,7 +56,20 @@ impl Evaluator<'_> {
     /// # Errors
     /// An invalid blob or a simulator error.
     pub fn run(&self, blob: &[u8], sequencing: Sequencing, episodes: usize) -> Result<EvalReport> {
-        self.run_at(blob, sequencing, episodes, 0, None)
+        self.run_at(blob, sequencing, (episodes, 0), None, Perturbation::None)
+    }
+
+    /// [`Evaluator::run`] with every episode knocked after the lift.
+    ///
+    /// # Errors
+    /// As [`Evaluator::run`].
+    pub fn run_knocked(
+        &self,
+        blob: &[u8],
+        sequencing: Sequencing,
+        episodes: usize,
+    ) -> Result<EvalReport> {
+        self.run_at(blob, sequencing, (episodes, 0), None, Perturbation::Knock)
     }
 
     /// Evaluates `blob` on `episodes` evaluation seeds from the `offset`-th, timed, given
@@ -64,9 +78,9 @@ impl Evaluator<'_> {
         &self,
         blob: &[u8],
         sequencing: Sequencing,
-        episodes: usize,
-        offset: usize,
+        (episodes, offset): (usize, usize),
         max_failures: Option<usize>,
+        perturbation: Perturbation,
     ) -> Result<EvalReport> {
         let t = Instant::now();
         let evaluation = Evaluation {
@@ -78,7 +92,7 @@ impl Evaluator<'_> {
             offset,
             threads: self.config.threads,
             profile: self.config.train_profile.clone(),
-            perturbation: sim_harness::conditions::Perturbation::None,
+            perturbation,
         };
         let report = EvalReport::from_results(&evaluation.results_until(blob, max_failures)?);
         self.clock
@@ -103,8 +117,47 @@ impl Evaluator<'_> {
     ) -> Result<Verdict> {
         let allowed = rule.allowed_failures(episodes)?;
         let offset = self.config.evidence_offset;
-        let report = self.run_at(blob, sequencing, episodes, offset, allowed)?;
+        let report = self.run_at(
+            blob,
+            sequencing,
+            (episodes, offset),
+            allowed,
+            Perturbation::None,
+        )?;
         Ok(rule.judge(report.successes(), report.episodes)?)
+    }
+
+    /// [`Evaluator::evidence`] on knocked stopping episodes (the same episodes, each
+    /// knocked after the lift), judged by the choreographer's knock gate.
+    ///
+    /// # Errors
+    /// As [`Evaluator::evidence`].
+    fn knocked_evidence(
+        &self,
+        blob: &[u8],
+        sequencing: Sequencing,
+        gate: &StoppingRule,
+    ) -> Result<Verdict> {
+        let episodes = self.config.periodic_eval_episodes;
+        let allowed = gate.allowed_failures(episodes)?;
+        let offset = self.config.evidence_offset;
+        let report = self.run_at(
+            blob,
+            sequencing,
+            (episodes, offset),
+            allowed,
+            Perturbation::Knock,
+        )?;
+        let verdict = gate.judge(report.successes(), report.episodes)?;
+        eprintln!(
+            "choreographer: knock gate {}/{} (lower bound {:.2} %, needs {:.1} %): {}",
+            verdict.evidence.successes,
+            verdict.evidence.episodes,
+            100.0 * verdict.evidence.lower_bound,
+            100.0 * self.config.a3c.knock_threshold,
+            if verdict.stops { "passed" } else { "not yet" }
+        );
+        Ok(verdict)
     }
 
     /// The periodic success of `model` as a behaviour-cloning stage leaves it.
@@ -145,7 +198,13 @@ impl Evaluator<'_> {
             true => confirm.allowed_failures(episodes)?,
             false => None,
         };
-        let report = self.run_at(blob, sequencing, episodes, offset, allowed)?;
+        let report = self.run_at(
+            blob,
+            sequencing,
+            (episodes, offset),
+            allowed,
+            Perturbation::None,
+        )?;
         Ok(confirm.judge(report.successes(), report.episodes)?)
     }
 
@@ -162,7 +221,11 @@ impl Evaluator<'_> {
         episodes: usize,
         k: usize,
     ) -> Result<Judged> {
-        let screen = self.evidence(blob, sequencing, rule, episodes)?;
+        let screen = self.gated(
+            blob,
+            sequencing,
+            self.evidence(blob, sequencing, rule, episodes)?,
+        )?;
         let confirmation = match screen.stops {
             true => Some(self.confirmation(blob, sequencing, rule, episodes, k, true)?),
             false => None,
@@ -171,6 +234,21 @@ impl Evaluator<'_> {
             screen,
             confirmation,
         })
+    }
+
+    /// `screen` as the choreographer's stopping rule counts it: a pass of a run that trains
+    /// on knocks stands only when `blob` also passes the knock gate
+    /// ([`crate::a3c::A3cConfig::knock_gate`]) on knocked stopping episodes; otherwise it is
+    /// kept as evidence that does not stop. The gate runs only on passes, so a run without
+    /// knocks, or a policy still failing the task, costs nothing more.
+    ///
+    /// # Errors
+    /// As [`Evaluator::evidence`].
+    fn gated(&self, blob: &[u8], sequencing: Sequencing, screen: Verdict) -> Result<Verdict> {
+        match self.config.a3c.knock_gate()? {
+            Some(gate) => screen.gated_by(|| self.knocked_evidence(blob, sequencing, &gate)),
+            None => Ok(screen),
+        }
     }
 
     /// The periodic evaluation of `model` with its arbiter deciding, judged by the
@@ -189,12 +267,15 @@ impl Evaluator<'_> {
             StopRule::Confirmed => {
                 self.confirmed_evidence(&blob, arbiter, &rule, episodes, confirmations)
             }
-            StopRule::LowerBound => Ok(Judged::unconfirmed(
+            StopRule::LowerBound => Ok(Judged::unconfirmed(self.gated(
+                &blob,
+                arbiter,
                 self.evidence(&blob, arbiter, &rule, episodes)?,
-            )),
+            )?)),
             StopRule::Consecutive => {
                 let offset = self.config.evidence_offset;
-                let report = self.run_at(&blob, arbiter, episodes, offset, None)?;
+                let report =
+                    self.run_at(&blob, arbiter, (episodes, offset), None, Perturbation::None)?;
                 Ok(Judged::unconfirmed(
                     rule.judge(report.successes(), report.episodes)?,
                 ))

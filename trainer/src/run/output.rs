@@ -42,6 +42,10 @@ pub struct Summary {
     pub eval_success_rate: f64,
     pub eval_ci95: [f64; 2],
     pub eval_success_rate_int8: f64,
+    /// The int8 blob on the final episodes knocked after the lift (runs whose
+    /// choreographer trained on knocks): success and Wilson interval.
+    pub eval_knocked_success_rate_int8: Option<f64>,
+    pub eval_knocked_ci95_int8: Option<[f64; 2]>,
     /// The learnt behaviours sequenced by the expert's phase logic, before the choreographer,
     /// on the final evaluation's episodes (what the choreographer can at best ship).
     pub behaviours_expert_sequenced_success: Option<f64>,
@@ -106,6 +110,11 @@ impl Summary {
             eval_success_rate: shipped.f32_eval.success_rate,
             eval_ci95: shipped.f32_eval.ci95,
             eval_success_rate_int8: shipped.int8_eval.success_rate,
+            eval_knocked_success_rate_int8: shipped
+                .int8_knocked_eval
+                .as_ref()
+                .map(|e| e.success_rate),
+            eval_knocked_ci95_int8: shipped.int8_knocked_eval.as_ref().map(|e| e.ci95),
             behaviours_expert_sequenced_success: heads_rate,
             behaviours_expert_sequenced_episodes: behaviours.map(|b| b.episodes),
             behaviours_expert_sequenced_ci95: behaviours.map(|b| b.ci95),

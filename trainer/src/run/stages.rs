@@ -179,6 +179,9 @@ pub struct Shipped {
     pub int8_bytes: usize,
     pub f32_eval: EvalReport,
     pub int8_eval: EvalReport,
+    /// The int8 blob on the final episodes, each knocked after the lift: measured for a
+    /// deployed policy whose choreographer trained on knocks.
+    pub int8_knocked_eval: Option<EvalReport>,
 }
 
 /// Saves `bc.model` as `kind` (checkpoints/policy.*, policy-f32.blob, policy-int8.blob)
@@ -203,10 +206,15 @@ pub fn ship(
     let blob_int8 =
         export::write_blob(&checkpoint, Precision::Int8, &out.join("policy-int8.blob"))?;
     let episodes = config.final_eval_episodes;
+    let knocked = kind == ModelKind::Deployed && config.a3c.knock_share > 0.0;
     Ok(Shipped {
         f32_bytes: blob_f32.len(),
         int8_bytes: blob_int8.len(),
         f32_eval: eval.run(&blob_f32, sequencing, episodes)?,
         int8_eval: eval.run(&blob_int8, sequencing, episodes)?,
+        int8_knocked_eval: match knocked {
+            true => Some(eval.run_knocked(&blob_int8, sequencing, episodes)?),
+            false => None,
+        },
     })
 }
