@@ -143,6 +143,9 @@ pub struct RunSummary {
     /// have none); the sweep checks the final evaluation against it.
     #[serde(default)]
     pub choreographer_evidence: Option<crate::stopping::Verdict>,
+    /// The int8 blob after knocks (runs whose choreographer trained on them).
+    #[serde(default)]
+    pub eval_knocked_success_rate_int8: Option<f64>,
 }
 
 #[derive(Clone, Debug, Default, Deserialize)]

@@ -55,6 +55,9 @@ pub struct Row {
     pub int8_ci_low: Option<f64>,
     pub int8_ci_high: Option<f64>,
     pub eval_episodes: Option<usize>,
+    /// The int8 blob on the final episodes knocked after the lift (runs whose
+    /// choreographer trained on knocks).
+    pub int8_knocked_success: Option<f64>,
     pub wall_clock_s: Option<f64>,
     /// The final evaluation lies in the choreographer's stopping evidence's interval.
     pub final_inside_evidence: Option<bool>,
@@ -85,6 +88,7 @@ impl Row {
             int8_ci_low: None,
             int8_ci_high: None,
             eval_episodes: None,
+            int8_knocked_success: None,
             wall_clock_s: None,
             final_inside_evidence: None,
             error: String::new(),
@@ -117,6 +121,7 @@ impl Row {
         self.int8_ci_low = Some(lo);
         self.int8_ci_high = Some(hi);
         self.eval_episodes = Some(s.eval_episodes);
+        self.int8_knocked_success = s.eval_knocked_success_rate_int8;
         self.wall_clock_s = Some(s.wall_clock_s);
         self.final_inside_evidence = s
             .choreographer_evidence
@@ -243,6 +248,22 @@ pub fn markdown(rows: &[Row]) -> String {
             cells[0], cells[1], cells[2], cells[3], cells[4]
         );
     }
+    let knocked: Vec<f64> = done.iter().filter_map(|r| r.int8_knocked_success).collect();
+    if let (Some(lo), Some(mid), Some(hi)) = (
+        knocked.iter().copied().reduce(f64::min),
+        median(&knocked),
+        knocked.iter().copied().reduce(f64::max),
+    ) {
+        let _ = writeln!(
+            md,
+            "\nint8 on the final episodes, each knocked after the lift ({} seeds): {} / {} / {} \
+             (min / median / max).",
+            knocked.len(),
+            percent(Some(lo)),
+            percent(Some(mid)),
+            percent(Some(hi))
+        );
+    }
     let judged: Vec<bool> = done
         .iter()
         .filter_map(|r| r.final_inside_evidence)
@@ -272,6 +293,28 @@ mod tests {
     use super::*;
 
     #[test]
+    fn knocked_figures_are_summarised_over_the_completed_seeds() {
+        let rows: Vec<Row> = [
+            (1, 0.95, Status::Ok),
+            (2, 0.97, Status::Ok),
+            (3, 0.10, Status::Failed),
+        ]
+        .into_iter()
+        .map(|(seed, knocked, status)| {
+            let mut row = Row::pending(seed);
+            row.status = status;
+            row.int8_knocked_success = Some(knocked);
+            row
+        })
+        .collect();
+        let md = markdown(&rows);
+        assert!(
+            md.contains("knocked after the lift (2 seeds): 95.0 % / 96.0 % / 97.0 %"),
+            "{md}"
+        );
+    }
+
+    #[test]
     fn median_of_odd_and_even_counts() {
         assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
         assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
@@ -297,6 +340,10 @@ mod tests {
         assert!(md.contains("| **min** | | 600 | – | 97.0 % |"), "{md}");
         assert!(md.contains("seed 2 failed: boom"), "{md}");
         assert!(md.contains("1 of 3 seeds complete"), "{md}");
+        assert!(
+            !md.contains("knocked"),
+            "no knock line without knocked runs: {md}"
+        );
         let csv = String::from_utf8(csv(&[Row::pending(4)]).expect("csv")).expect("utf-8");
         assert!(csv.starts_with("seed,status,action,"), "{csv}");
         assert!(
