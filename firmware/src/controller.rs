@@ -324,26 +324,30 @@ impl<'a, F: Front> Firmware<'a, F> {
         }
         let input = self.front.estimate(obs);
         let out = self.policy.step(&mut self.state, &input);
-        if jump > 1 {
+        // The reply's action, which the host applies this step: the front is told it at
+        // one place, whichever reply it is.
+        let (action, behaviour, status) = if jump > 1 {
             bump(&mut self.counters.gaps);
             self.counters.frames_missed = self.counters.frames_missed.saturating_add(jump - 1);
-            return self.safe_sent(Status::Gap);
-        }
-        match out {
-            Ok(out) => {
-                self.last_gripper = out.action[policy_core::arch::GRIPPER];
-                self.front.commanded(&out.action);
-                let behaviour = out.behaviour.and_then(|b| u8::try_from(b.index()).ok());
-                Payload::Action {
-                    action: out.action,
-                    behaviour,
-                    status: Status::Ok,
+            (self.safe_action(), None, Status::Gap)
+        } else {
+            match out {
+                Ok(out) => {
+                    self.last_gripper = out.action[policy_core::arch::GRIPPER];
+                    let behaviour = out.behaviour.and_then(|b| u8::try_from(b.index()).ok());
+                    (out.action, behaviour, Status::Ok)
+                }
+                Err(_) => {
+                    bump(&mut self.counters.refused);
+                    (self.safe_action(), None, Status::Refused)
                 }
             }
-            Err(_) => {
-                bump(&mut self.counters.refused);
-                self.safe_sent(Status::Refused)
-            }
+        };
+        self.front.commanded(&action);
+        Payload::Action {
+            action,
+            behaviour,
+            status,
         }
     }
 
@@ -353,11 +357,5 @@ impl<'a, F: Front> Firmware<'a, F> {
             behaviour: None,
             status,
         }
-    }
-
-    /// The safe action as the reply to a step the host applies it in: the front is told.
-    fn safe_sent(&mut self, status: Status) -> Payload {
-        self.front.commanded(&self.safe_action());
-        self.safe(status)
     }
 }
