@@ -9,7 +9,7 @@
 //! estimator carries none of its code or state. The entry points ([`Firmware::feed`],
 //! [`Firmware::handle`]) are not generic but written out for each front: their code is
 //! generated here, at this crate's optimisation level, whatever the caller's profile (the
-//! board crate builds itself for size and `firmware` at `opt-level = 3`; a generic `feed`
+//! board crate builds itself for size and `firmware` at `opt-level = 2`; a generic `feed`
 //! would be generated in the board crate, 1.2 KiB larger).
 
 use policy_core::estimator::{Estimator, EstimatorConfig};
