@@ -166,9 +166,17 @@ impl<'a> Linear<'a> {
 /// Monomorphising the step over it keeps int8 scratch out of f32 steps and vice versa.
 trait Kern {
     type Act<const C: usize>;
+    /// Whether the LSTM's gates g and o are computed one after the other (32 values of
+    /// scratch) rather than in one product (64 values): f32 takes the smaller stack (its
+    /// features alone are 512 bytes), int8 the fewer products (on a Cortex-M4 each call
+    /// also packs its activations).
+    const GATES_APART: bool;
     fn act<const C: usize>(x: &[f32; C]) -> Self::Act<C>;
     fn act_into<const C: usize>(x: &[f32; C], out: &mut Self::Act<C>);
     fn zero<const C: usize>() -> Self::Act<C>;
+    /// `x` as a layer reads it: `x` itself (f32), or quantised into `tmp` (int8); `x`
+    /// must not change while the view is used.
+    fn view<'x, const C: usize>(x: &'x [f32; C], tmp: &'x mut Self::Act<C>) -> &'x Self::Act<C>;
     fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &Self::Act<C>, y: &mut [f32]);
 }
 
@@ -183,6 +191,7 @@ struct I8K;
 #[cfg(feature = "f32")]
 impl Kern for F32K {
     type Act<const C: usize> = [f32; C];
+    const GATES_APART: bool = true;
     #[inline(always)]
     fn act<const C: usize>(x: &[f32; C]) -> [f32; C] {
         *x
@@ -196,6 +205,10 @@ impl Kern for F32K {
         [0.0; C]
     }
     #[inline(always)]
+    fn view<'x, const C: usize>(x: &'x [f32; C], _: &'x mut [f32; C]) -> &'x [f32; C] {
+        x
+    }
+    #[inline(always)]
     fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &[f32; C], y: &mut [f32]) {
         // The other variant cannot occur: `from_blob` builds every layer of one precision.
         if let Weights::F32(w) = l.w {
@@ -206,6 +219,7 @@ impl Kern for F32K {
 
 impl Kern for I8K {
     type Act<const C: usize> = QuantAct<C>;
+    const GATES_APART: bool = false;
     #[inline(always)]
     fn act<const C: usize>(x: &[f32; C]) -> QuantAct<C> {
         QuantAct::new(x)
@@ -217,6 +231,11 @@ impl Kern for I8K {
     #[inline(always)]
     fn zero<const C: usize>() -> QuantAct<C> {
         QuantAct::ZERO
+    }
+    #[inline(always)]
+    fn view<'x, const C: usize>(x: &'x [f32; C], tmp: &'x mut QuantAct<C>) -> &'x QuantAct<C> {
+        tmp.set(x);
+        tmp
     }
     #[inline(always)]
     fn apply<const C: usize, const ADD: bool>(l: &Linear<'_>, x: &QuantAct<C>, y: &mut [f32]) {
@@ -474,13 +493,16 @@ impl<'a> Policy<'a> {
         act: &mut K::Act<FEATURE_DIM>,
     ) {
         let [l0, l2] = &self.features;
-        {
-            let mut n = [0.0f32; OBS_DIM];
+        // The normalised observation waits in the first entries of `f`, which the first
+        // layer then overwrites: no buffer of its own on the stack.
+        const { assert!(OBS_DIM <= FEATURE_DIM) };
+        if let Some(n) = f.first_chunk_mut::<OBS_DIM>() {
             let clip = self.obs_clip;
             for (((d, &o), m), s) in n.iter_mut().zip(obs).zip(self.norm_mean).zip(self.norm_std) {
                 *d = clamp_clip((o - le(m)) / le(s), clip);
             }
-            K::apply::<OBS_DIM, false>(l0, &K::act(&n), f);
+            let x = K::act(n);
+            K::apply::<OBS_DIM, false>(l0, &x, f);
         }
         elu_all(f);
         K::act_into(f, act);
@@ -498,7 +520,8 @@ impl<'a> Policy<'a> {
         check_finite(&f).is_ok()
     }
 
-    /// One instance per precision, each with its own (small) frame.
+    /// One instance per precision, each with its own (small) frame: the features as the
+    /// later layers read them, and no more, while [`Policy::features_act`] runs.
     #[inline(never)]
     fn step_k<K: Kern>(
         &self,
@@ -514,11 +537,23 @@ impl<'a> Policy<'a> {
         if !self.features_act::<K>(obs, &mut fa) {
             return Err(StepError::NonFiniteOutput);
         }
-        let mut h = state.h;
-        let mut c = state.c;
+        self.step_from_features::<K>(state, &fa, noise)
+    }
+
+    /// The rest of the step on the features: arbiter, head, checks, and the state's update.
+    /// Out of line so that its copies of the recurrent state (taken so that an error leaves
+    /// `state` unchanged) are not on the stack while the features are computed.
+    #[inline(never)]
+    fn step_from_features<K: Kern>(
+        &self,
+        state: &mut PolicyState,
+        fa: &K::Act<FEATURE_DIM>,
+        noise: Option<&[f32; ACTION_DIM]>,
+    ) -> Result<StepOut, StepError> {
+        let mut hc = [state.h, state.c];
         let (behaviour, probabilities, value) = match (&self.arbiter, self.kind) {
             (Some(arb), _) => {
-                let (b, p, v) = arbitrate::<K>(arb, &fa, &mut h, &mut c);
+                let (b, p, v) = arbitrate::<K>(arb, fa, (&state.h, &state.c), &mut hc);
                 (Some(b), p, Some(v))
             }
             (None, ModelKind::EndToEnd) => (None, [0.0; N_BEHAVIOURS], None),
@@ -531,18 +566,16 @@ impl<'a> Policy<'a> {
             }
         };
         let head = behaviour.map_or(Head::EndToEnd, Behaviour::head);
-        let out = run_head::<K>(self.head(head)?, &fa, noise, noise.is_some());
+        let out = run_head::<K>(self.head(head)?, fa, noise, noise.is_some());
         let action = out.action;
         let finite = check_finite(&action).is_ok()
             && check_finite(&probabilities).is_ok()
             && value.is_none_or(f32::is_finite)
-            && check_finite(&h).is_ok()
-            && check_finite(&c).is_ok();
+            && check_finite(hc.as_flattened()).is_ok();
         if !finite {
             return Err(StepError::NonFiniteOutput);
         }
-        state.h = h;
-        state.c = c;
+        [state.h, state.c] = hc;
         if let Some(b) = behaviour {
             state.behaviour = b;
         }
@@ -581,50 +614,72 @@ fn run_head<K: Kern>(
     }
 }
 
-/// LSTM cell update of `h`, `c` in place, then actor and critic on the new `h`.
+/// LSTM cell update from the state `(h0, c0)` into `hc` (`[h, c]`), then actor and critic
+/// on the new `h`.
 ///
-/// Gates are computed in two halves (i, f then g, o: contiguous row ranges), so only 64
-/// gate values are live at once; the first half's results wait in `h` and `c`, which are
-/// the caller's copies and only reach the state if the whole step succeeds.
-#[inline(never)]
+/// The gates i and f are computed straight into `h` and `c` (one product over their
+/// contiguous rows); g and o into a scratch of 64 values, or one after the other into 32
+/// ([`Kern::GATES_APART`]). `hc` is the caller's and only reaches the state if the whole
+/// step succeeds. The layers read the state itself where they can (f32: `h0` is not
+/// copied; int8: it is quantised once). Each gate row is its own dot product and each
+/// element update its own, so how the products are split by rows changes no value.
+#[inline(always)]
 fn arbitrate<K: Kern>(
     arb: &Arbiter<'_>,
     fa: &K::Act<FEATURE_DIM>,
-    h: &mut [f32; LSTM_HIDDEN],
-    c: &mut [f32; LSTM_HIDDEN],
+    (h0, c0): (&[f32; LSTM_HIDDEN], &[f32; LSTM_HIDDEN]),
+    hc: &mut [[f32; LSTM_HIDDEN]; 2],
 ) -> (Behaviour, [f32; N_BEHAVIOURS], f32) {
     const H: usize = LSTM_HIDDEN;
-    let ha = K::act(h);
-    let mut g = [[0.0f32; H]; 2];
-    // i, f: c ← σ(f)·c, h ← σ(i)
+    // The old `h` as the layers read it; later the new one, in the same scratch.
+    let mut scratch = K::zero::<H>();
+    let ha = K::view(h0, &mut scratch);
+    // i, f: h ← σ(i), c ← c0·σ(f)
     K::apply::<FEATURE_DIM, false>(
         &arb.ih.rows(0, 2 * H, FEATURE_DIM),
         fa,
-        g.as_flattened_mut(),
+        hc.as_flattened_mut(),
     );
-    K::apply::<H, true>(&arb.hh.rows(0, 2 * H, H), &ha, g.as_flattened_mut());
-    let [gi, gf] = &g;
+    K::apply::<H, true>(&arb.hh.rows(0, 2 * H, H), ha, hc.as_flattened_mut());
+    let [h, c] = hc;
     for k in 0..H {
-        c[k] *= sigmoid(gf[k]);
-        h[k] = sigmoid(gi[k]);
+        c[k] = c0[k] * sigmoid(c[k]);
+        h[k] = sigmoid(h[k]);
     }
-    // g, o: c ← c + σ(i)·tanh(g), h ← σ(o)·tanh(c)
-    K::apply::<FEATURE_DIM, false>(
-        &arb.ih.rows(2 * H, 2 * H, FEATURE_DIM),
-        fa,
-        g.as_flattened_mut(),
-    );
-    K::apply::<H, true>(&arb.hh.rows(2 * H, 2 * H, H), &ha, g.as_flattened_mut());
-    let [gg, go] = &g;
-    for k in 0..H {
-        c[k] += h[k] * tanh(gg[k]);
-        h[k] = sigmoid(go[k]) * tanh(c[k]);
+    if K::GATES_APART {
+        // g: c ← c + σ(i)·tanh(g)
+        let mut g = [0.0f32; H];
+        K::apply::<FEATURE_DIM, false>(&arb.ih.rows(2 * H, H, FEATURE_DIM), fa, &mut g);
+        K::apply::<H, true>(&arb.hh.rows(2 * H, H, H), ha, &mut g);
+        for k in 0..H {
+            c[k] += h[k] * tanh(g[k]);
+        }
+        // o: h ← σ(o)·tanh(c)
+        K::apply::<FEATURE_DIM, false>(&arb.ih.rows(3 * H, H, FEATURE_DIM), fa, &mut g);
+        K::apply::<H, true>(&arb.hh.rows(3 * H, H, H), ha, &mut g);
+        for k in 0..H {
+            h[k] = sigmoid(g[k]) * tanh(c[k]);
+        }
+    } else {
+        // g, o: c ← c + σ(i)·tanh(g), h ← σ(o)·tanh(c)
+        let mut g = [[0.0f32; H]; 2];
+        K::apply::<FEATURE_DIM, false>(
+            &arb.ih.rows(2 * H, 2 * H, FEATURE_DIM),
+            fa,
+            g.as_flattened_mut(),
+        );
+        K::apply::<H, true>(&arb.hh.rows(2 * H, 2 * H, H), ha, g.as_flattened_mut());
+        let [gg, go] = &g;
+        for k in 0..H {
+            c[k] += h[k] * tanh(gg[k]);
+            h[k] = sigmoid(go[k]) * tanh(c[k]);
+        }
     }
-    let hq = K::act(h);
+    let hq = K::view(h, &mut scratch);
     let mut logits = [0.0f32; N_BEHAVIOURS];
-    K::apply::<H, false>(&arb.actor, &hq, &mut logits);
+    K::apply::<H, false>(&arb.actor, hq, &mut logits);
     let mut value = [0.0f32; 1];
-    K::apply::<H, false>(&arb.critic, &hq, &mut value);
+    K::apply::<H, false>(&arb.critic, hq, &mut value);
     let (mut best, mut best_logit) = (Behaviour::Approach, logits[0]);
     for (b, &l) in Behaviour::ALL.iter().zip(&logits) {
         if l > best_logit {
