@@ -10,7 +10,8 @@ use policy_core::estimator::{Estimator, REALISTIC_CUBE};
 use policy_core::{Head, OBS_DIM, Policy, PolicyState, StepOut};
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/");
-/// Budget for `size_of::<PolicyState>()` plus the stack of one step.
+/// Budget for `size_of::<PolicyState>()` plus the stack of one step, and for the control
+/// loop behind the state estimator (both states, the estimate and the step's stack).
 const STATE_PLUS_SCRATCH_BUDGET: usize = 2048;
 /// Budget for the deployed int8 blob (flash).
 const INT8_BLOB_BUDGET: usize = 56 * 1024;
@@ -145,9 +146,13 @@ fn main() {
             load - baseline,
             if pass { "ok" } else { "EXCEEDED" }
         );
+        let estimated_net = estimated - baseline;
+        let pass = estimated_net <= STATE_PLUS_SCRATCH_BUDGET;
+        ok &= pass;
         println!(
-            "{name}: stack of estimate + step + commanded (both states on the stack included) {} B",
-            estimated - baseline
+            "{name}: stack of estimate + step + commanded (both states on the stack included) {estimated_net} B  \
+             (state + scratch budget {STATE_PLUS_SCRATCH_BUDGET} B: {})",
+            if pass { "ok" } else { "EXCEEDED" }
         );
     }
     if !ok {
