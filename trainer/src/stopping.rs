@@ -209,19 +209,26 @@ pub struct Verdict {
 }
 
 impl Verdict {
-    /// This verdict as it counts when a pass must also clear a second rule (a gate): a
-    /// pass is kept only if `gate`, run only on a pass, stops too; a refusal by the gate
-    /// keeps this evidence but does not stop.
+    /// This verdict as it counts when a pass must also clear a second rule (a gate), and
+    /// the gate's verdict when it ran: a pass is kept only if `gate`, run only on a pass,
+    /// stops too; a refusal by the gate keeps this evidence but does not stop.
     ///
     /// # Errors
     /// Whatever `gate` fails with.
-    pub fn gated_by<E>(self, gate: impl FnOnce() -> Result<Verdict, E>) -> Result<Verdict, E> {
+    pub fn gated_by<E>(
+        self,
+        gate: impl FnOnce() -> Result<Verdict, E>,
+    ) -> Result<(Verdict, Option<Verdict>), E> {
         match self.stops {
-            true => Ok(Verdict {
-                stops: gate()?.stops,
-                ..self
-            }),
-            false => Ok(self),
+            true => {
+                let gate = gate()?;
+                let verdict = Verdict {
+                    stops: gate.stops,
+                    ..self
+                };
+                Ok((verdict, Some(gate)))
+            }
+            false => Ok((self, None)),
         }
     }
 }
@@ -232,6 +239,9 @@ impl Verdict {
 pub struct Judged {
     pub screen: Verdict,
     pub confirmation: Option<Verdict>,
+    /// The knock gate's verdict on the knocked stopping episodes, when the screen passed
+    /// and one ran ([`crate::a3c::A3cConfig::knock_gate`]).
+    pub gate: Option<Verdict>,
 }
 
 impl Judged {
@@ -240,6 +250,7 @@ impl Judged {
         Judged {
             screen,
             confirmation: None,
+            gate: None,
         }
     }
 
@@ -432,15 +443,16 @@ mod tests {
         let gate_refusal = verdict(280, 300, 0.95);
         assert!(gate_pass.stops && !gate_refusal.stops);
 
-        let kept = pass
+        let (kept, gate) = pass
             .gated_by(|| Ok::<_, StoppingError>(gate_refusal))
             .expect("gate");
         assert!(!kept.stops, "a pass the gate refuses does not stop");
         assert_eq!(kept.evidence, pass.evidence, "but keeps its own evidence");
+        assert_eq!(gate, Some(gate_refusal), "and reports the gate's");
         let stops = pass
             .gated_by(|| Ok::<_, StoppingError>(gate_pass))
             .expect("gate");
-        assert_eq!(stops, pass);
+        assert_eq!(stops, (pass, Some(gate_pass)));
         let mut ran = false;
         let refused = refusal
             .gated_by(|| {
@@ -448,7 +460,7 @@ mod tests {
                 Ok::<_, StoppingError>(gate_pass)
             })
             .expect("gate");
-        assert_eq!(refused, refusal);
+        assert_eq!(refused, (refusal, None));
         assert!(!ran, "the gate runs only on a pass");
         let failing = pass.gated_by(|| Err("simulator"));
         assert_eq!(failing, Err("simulator"));

@@ -394,6 +394,7 @@ fn a_pass_stops_the_choreographer_only_once_a_fresh_confirmation_holds_it() {
         Ok(Judged {
             screen: rule.judge(300, 300)?,
             confirmation: Some(rule.confirmation(spent)?.judge(held, n)?),
+            gate: None,
         })
     };
     let config = A3cConfig {

@@ -35,6 +35,10 @@ pub struct ChoreoProgress {
     pub evaluations: Vec<(usize, f64)>,
     /// The evaluation of the arbiter kept in `best` (what ships without a later one).
     pub best_evidence: Option<crate::stopping::Verdict>,
+    /// [`crate::a3c::A3cConfig::rank`] of the evaluation kept in `best` (checkpoints
+    /// written before it existed derive it from `best_evidence`).
+    #[serde(default)]
+    pub best_rank: Option<f64>,
     /// Confirmations of passes spent so far (records written before they existed: 0).
     #[serde(default)]
     pub confirmations: usize,
@@ -76,6 +80,7 @@ impl State {
                 recent: Vec::new(),
                 evaluations: Vec::new(),
                 best_evidence: None,
+                best_rank: None,
                 confirmations: 0,
                 updates_per_worker: vec![0; rngs.len()],
                 rngs,

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::stopping::{StoppingError, StoppingRule, Verdict};
+use crate::stopping::{Judged, StoppingError, StoppingRule, Verdict};
 
 /// The paper's two reward conditions (section IV).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -211,13 +211,24 @@ impl A3cConfig {
     /// Whether `candidate` should replace `best` as the arbiter to ship: a higher lower
     /// bound ([`StopRule::Confirmed`], [`StopRule::LowerBound`]) or success rate ([`StopRule::Consecutive`]); an
     /// evaluation that stops the run always does.
-    pub fn improves(&self, candidate: &Verdict, best: Option<&Verdict>) -> bool {
-        let key = |v: &Verdict| match self.stop_rule {
-            StopRule::Confirmed | StopRule::LowerBound => v.evidence.lower_bound,
-            StopRule::Consecutive => v.evidence.rate(),
-        };
-        candidate.stops && self.stop_rule != StopRule::Consecutive
-            || best.is_none_or(|b| key(candidate) > key(b))
+    pub fn improves(&self, candidate: &Judged, best: Option<f64>) -> bool {
+        candidate.verdict().stops && self.stop_rule != StopRule::Consecutive
+            || best.is_none_or(|b| self.rank(candidate) > b)
+    }
+
+    /// What [`A3cConfig::improves`] compares: the lower bound ([`StopRule::Confirmed`],
+    /// [`StopRule::LowerBound`]) or success rate ([`StopRule::Consecutive`]) of the
+    /// verdict that counts. A pass that met the knock gate's evaluation ranks above every
+    /// evaluation that did not get that far, by the gate's lower bound (1 + it), so a run
+    /// that spends its budget ships the arbiter that recovered best from knocks among
+    /// those that solved the task.
+    pub fn rank(&self, judged: &Judged) -> f64 {
+        let verdict = judged.verdict();
+        match (self.stop_rule, judged.gate) {
+            (StopRule::Consecutive, _) => verdict.evidence.rate(),
+            (_, Some(gate)) => 1.0 + gate.evidence.lower_bound,
+            (_, None) => verdict.evidence.lower_bound,
+        }
     }
 
     /// The rule periodic evaluations are judged by (`threshold` at `stop_confidence`).
@@ -299,5 +310,35 @@ mod tests {
         assert_eq!(sparse.within_run_budget(3500).budget, 0);
         let dense = A3cConfig::default();
         assert_eq!(dense.within_run_budget(900).budget, dense.budget);
+    }
+
+    #[test]
+    fn passes_that_met_the_knock_gate_rank_by_it_above_every_other_evaluation() {
+        let config = A3cConfig {
+            knock_share: 1.0,
+            ..A3cConfig::default()
+        };
+        let rule = config.stopping_rule().expect("rule");
+        let gate = config
+            .knock_gate()
+            .expect("gate")
+            .expect("a knocked run has one");
+        let judge = |rule: &StoppingRule, ok, n| rule.judge(ok, n).expect("verdict");
+        let failing = Judged::unconfirmed(judge(&rule, 297, 300));
+        let refused = |knocked_ok| Judged {
+            screen: Verdict {
+                stops: false,
+                ..judge(&rule, 300, 300)
+            },
+            confirmation: None,
+            gate: Some(judge(&gate, knocked_ok, 300)),
+        };
+        // Without a gate the rank is the lower bound, as it always was.
+        assert_eq!(config.rank(&failing), failing.screen.evidence.lower_bound);
+        assert!(config.rank(&refused(250)) > config.rank(&failing));
+        assert!(config.rank(&refused(280)) > config.rank(&refused(250)));
+        assert!(config.improves(&refused(280), Some(config.rank(&refused(250)))));
+        assert!(!config.improves(&refused(250), Some(config.rank(&refused(280)))));
+        assert!(!config.improves(&failing, Some(config.rank(&refused(250)))));
     }
 }

@@ -20,6 +20,7 @@ use super::{A3cHooks, A3cSetup};
 use crate::error::Result;
 use crate::model::Model;
 use crate::optim::ResumableAdamW;
+use crate::stopping::Judged;
 use crate::training_conditions::TrainingConditions;
 
 /// What every worker of one A3C run shares.
@@ -165,7 +166,11 @@ fn periodic(
         let (verdict, success) = (judged.verdict(), judged.screen.evidence.rate());
         let mut progress = shared.progress.lock()?;
         progress.record.confirmations += usize::from(judged.confirmation.is_some());
-        if config.improves(&verdict, progress.record.best_evidence.as_ref()) {
+        let best = progress.record.best_rank.or_else(|| {
+            let evidence = progress.record.best_evidence?;
+            Some(config.rank(&Judged::unconfirmed(evidence)))
+        });
+        if config.improves(&judged, best) {
             let copies = shared
                 .model
                 .part_vars(Part::Arbiter)
@@ -173,6 +178,7 @@ fn periodic(
                 .map(|v| v.as_tensor().copy())
                 .collect::<candle_core::Result<Vec<_>>>()?;
             progress.record.best_evidence = Some(verdict);
+            progress.record.best_rank = Some(config.rank(&judged));
             progress.best = Some(copies);
         }
         progress.record.evaluations.push((episode, success));

@@ -221,7 +221,7 @@ impl Evaluator<'_> {
         episodes: usize,
         k: usize,
     ) -> Result<Judged> {
-        let screen = self.gated(
+        let (screen, gate) = self.gated(
             blob,
             sequencing,
             self.evidence(blob, sequencing, rule, episodes)?,
@@ -233,6 +233,7 @@ impl Evaluator<'_> {
         Ok(Judged {
             screen,
             confirmation,
+            gate,
         })
     }
 
@@ -240,14 +241,20 @@ impl Evaluator<'_> {
     /// on knocks stands only when `blob` also passes the knock gate
     /// ([`crate::a3c::A3cConfig::knock_gate`]) on knocked stopping episodes; otherwise it is
     /// kept as evidence that does not stop. The gate runs only on passes, so a run without
-    /// knocks, or a policy still failing the task, costs nothing more.
+    /// knocks, or a policy still failing the task, costs nothing more. Returns the screen as
+    /// it counts and the gate's verdict when it ran.
     ///
     /// # Errors
     /// As [`Evaluator::evidence`].
-    fn gated(&self, blob: &[u8], sequencing: Sequencing, screen: Verdict) -> Result<Verdict> {
+    fn gated(
+        &self,
+        blob: &[u8],
+        sequencing: Sequencing,
+        screen: Verdict,
+    ) -> Result<(Verdict, Option<Verdict>)> {
         match self.config.a3c.knock_gate()? {
             Some(gate) => screen.gated_by(|| self.knocked_evidence(blob, sequencing, &gate)),
-            None => Ok(screen),
+            None => Ok((screen, None)),
         }
     }
 
@@ -267,11 +274,17 @@ impl Evaluator<'_> {
             StopRule::Confirmed => {
                 self.confirmed_evidence(&blob, arbiter, &rule, episodes, confirmations)
             }
-            StopRule::LowerBound => Ok(Judged::unconfirmed(self.gated(
-                &blob,
-                arbiter,
-                self.evidence(&blob, arbiter, &rule, episodes)?,
-            )?)),
+            StopRule::LowerBound => {
+                let (screen, gate) = self.gated(
+                    &blob,
+                    arbiter,
+                    self.evidence(&blob, arbiter, &rule, episodes)?,
+                )?;
+                Ok(Judged {
+                    gate,
+                    ..Judged::unconfirmed(screen)
+                })
+            }
             StopRule::Consecutive => {
                 let offset = self.config.evidence_offset;
                 let report =
