@@ -115,15 +115,21 @@ impl Evaluator<'_> {
         rule: &StoppingRule,
         episodes: usize,
     ) -> Result<Verdict> {
+        self.evidence_under(blob, sequencing, rule, episodes, Perturbation::None)
+    }
+
+    /// [`Evaluator::evidence`] with `perturbation` on every stopping episode.
+    fn evidence_under(
+        &self,
+        blob: &[u8],
+        sequencing: Sequencing,
+        rule: &StoppingRule,
+        episodes: usize,
+        perturbation: Perturbation,
+    ) -> Result<Verdict> {
         let allowed = rule.allowed_failures(episodes)?;
         let offset = self.config.evidence_offset;
-        let report = self.run_at(
-            blob,
-            sequencing,
-            (episodes, offset),
-            allowed,
-            Perturbation::None,
-        )?;
+        let report = self.run_at(blob, sequencing, (episodes, offset), allowed, perturbation)?;
         Ok(rule.judge(report.successes(), report.episodes)?)
     }
 
@@ -139,16 +145,7 @@ impl Evaluator<'_> {
         gate: &StoppingRule,
     ) -> Result<Verdict> {
         let episodes = self.config.periodic_eval_episodes;
-        let allowed = gate.allowed_failures(episodes)?;
-        let offset = self.config.evidence_offset;
-        let report = self.run_at(
-            blob,
-            sequencing,
-            (episodes, offset),
-            allowed,
-            Perturbation::Knock,
-        )?;
-        let verdict = gate.judge(report.successes(), report.episodes)?;
+        let verdict = self.evidence_under(blob, sequencing, gate, episodes, Perturbation::Knock)?;
         eprintln!(
             "choreographer: knock gate {}/{} (lower bound {:.2} %, needs {:.1} %): {}",
             verdict.evidence.successes,
