@@ -24,6 +24,22 @@ pub enum Sequencing {
     Expert(Expert),
 }
 
+impl Sequencing {
+    /// Runs `f` with this sequencing as sim-harness's (the expert's phase logic becomes a
+    /// selector on the true state).
+    pub fn in_rollout<R>(self, f: impl FnOnce(rollout::Sequencing<'_>) -> R) -> R {
+        let expert_phase = move |input: &[f32; 28]| match self {
+            Sequencing::Expert(expert) => expert.phase(input).head(),
+            _ => Head::Approach,
+        };
+        f(match self {
+            Sequencing::Arbiter => rollout::Sequencing::Arbiter,
+            Sequencing::Head(head) => rollout::Sequencing::Head(head),
+            Sequencing::Expert(_) => rollout::Sequencing::Selector(&expert_phase),
+        })
+    }
+}
+
 /// Success rate and its Wilson interval over an evaluation.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
@@ -101,26 +117,23 @@ impl Evaluation<'_> {
         let seeds: Vec<u64> = (0..self.episodes)
             .map(|i| eval_episode_seed(self.seed, self.offset + i))
             .collect();
-        let expert_phase = |input: &[f32; 28]| match self.sequencing {
-            Sequencing::Expert(expert) => expert.phase(input).head(),
-            _ => Head::Approach,
-        };
-        let sequencing = match self.sequencing {
-            Sequencing::Arbiter => rollout::Sequencing::Arbiter,
-            Sequencing::Head(head) => rollout::Sequencing::Head(head),
-            Sequencing::Expert(_) => rollout::Sequencing::Selector(&expert_phase),
-        };
-        let conditions =
-            rollout::Conditions::new(self.profile.clone(), self.perturbation, self.scene.object());
-        Ok(rollout::run_episodes_until_failures(
-            self.scene,
-            self.task,
-            &seeds,
-            self.threads,
-            || PolicyController::new(policy, sequencing),
-            &conditions,
-            max_failures,
-        )?)
+        let conditions = self.conditions();
+        self.sequencing.in_rollout(|sequencing| {
+            Ok(rollout::run_episodes_until_failures(
+                self.scene,
+                self.task,
+                &seeds,
+                self.threads,
+                || PolicyController::new(policy, sequencing),
+                &conditions,
+                max_failures,
+            )?)
+        })
+    }
+
+    /// The conditions every episode of the evaluation runs under.
+    pub fn conditions(&self) -> rollout::Conditions {
+        rollout::Conditions::new(self.profile.clone(), self.perturbation, self.scene.object())
     }
 
     /// Runs `blob` on the evaluation's episodes and summarises them.

@@ -20,4 +20,5 @@ pub mod stats;
 pub mod stopping;
 pub mod sweep;
 pub mod table;
+pub mod trace;
 pub mod training_conditions;

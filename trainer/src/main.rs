@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::{Object, Task};
-use trainer::a3c::{A3cConfig, Reward, Schedule, StopRule};
+use trainer::a3c::{A3cConfig, PreconditionFrom, Reward, Schedule, StopRule};
 use trainer::bc::{BcConfig, Strategy};
 use trainer::error::{Result, TrainError};
 use trainer::expert_eval::{ExpertReport, evaluate_expert};
@@ -110,6 +110,10 @@ struct Train {
     /// reaches this (the knock gate).
     #[arg(long, default_value_t = A3cConfig::default().knock_threshold, value_parser = parse_share)]
     knock_threshold: f64,
+    /// Dense reward: judge the penalty for a behaviour whose precondition does not hold on
+    /// what the arbiter senses or on the true state (the same under `ideal`).
+    #[arg(long, value_enum, default_value = "sensed")]
+    precondition_from: PreconditionFrom,
     /// The choreographer's learning rate falls linearly to this fraction of its start at
     /// the end of its budget; 1 keeps it constant [default: 1].
     #[arg(long)]
@@ -196,6 +200,14 @@ enum Command {
         /// `.mp4` or new PNG directory.
         #[arg(long)]
         render: Option<PathBuf>,
+        /// Also write every step of a few evaluated episodes, failures first, to this JSON
+        /// lines file: the arbiter's choice beside the expert's phase on the true and the
+        /// sensed state, true and sensed block positions.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+        /// Episodes `--trace` writes.
+        #[arg(long, default_value_t = 10)]
+        trace_episodes: usize,
         /// The conditions of the evaluation (ideal, realistic, harsh).
         #[arg(long, default_value = "ideal", value_parser = parse_profile)]
         profile: Profile,
@@ -269,6 +281,7 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         stop_rule: train.stop_rule,
         knock_share: train.choreographer_knocks,
         knock_threshold: train.knock_threshold,
+        precondition_from: train.precondition_from,
         ..defaults
     };
     let config = RunConfig {
@@ -386,6 +399,7 @@ fn eval_run(
     episodes: usize,
     sequencing: &str,
     (render, profile, perturbation): (Option<PathBuf>, Profile, Perturbation),
+    trace: Option<(PathBuf, usize)>,
 ) -> Result<()> {
     use policy_core::arch::{Head, ModelKind};
     if render.is_some() && (!profile.is_ideal() || perturbation != Perturbation::None) {
@@ -421,7 +435,7 @@ fn eval_run(
             ))
         })?),
     };
-    let results = trainer::evaluate::Evaluation {
+    let evaluation = trainer::evaluate::Evaluation {
         scene: &scene,
         task: common.task,
         sequencing,
@@ -431,10 +445,28 @@ fn eval_run(
         threads: threads(common.threads),
         profile,
         perturbation,
-    }
-    .results(&bytes)?;
+    };
+    let results = evaluation.results(&bytes)?;
     let report = trainer::expert_eval::report(common.task, common.object, true, &results);
     print_report(&blob.display().to_string(), &report, common.out.as_deref())?;
+    if let Some((path, n)) = trace {
+        let (failed, succeeded): (Vec<_>, Vec<_>) = results.iter().partition(|r| !r.success);
+        let seeds: Vec<u64> = failed
+            .iter()
+            .chain(&succeeded)
+            .take(n)
+            .map(|r| r.seed)
+            .collect();
+        let steps = trainer::trace::trace(&evaluation, &bytes, &seeds, &expert)?;
+        trainer::trace::write_json_lines(&path, &steps)?;
+        eprintln!(
+            "trace: {} steps of {} episodes ({} failed) in {}",
+            steps.len(),
+            seeds.len(),
+            failed.len().min(n),
+            path.display()
+        );
+    }
     if let Some(out) = render {
         render_evaluation(&scene, common.task, &bytes, sequencing, &results, &out)?;
     }
@@ -451,29 +483,21 @@ fn render_evaluation(
     results: &[sim_harness::rollout::EpisodeResult],
     out: &std::path::Path,
 ) -> Result<()> {
-    use policy_core::arch::Head;
-    use trainer::evaluate::Sequencing;
-    let phase = |input: &[f32; 28]| match sequencing {
-        Sequencing::Expert(expert) => expert.phase(input).head(),
-        _ => Head::Approach,
-    };
-    let harness_sequencing = match sequencing {
-        Sequencing::Arbiter => sim_harness::rollout::Sequencing::Arbiter,
-        Sequencing::Head(head) => sim_harness::rollout::Sequencing::Head(head),
-        Sequencing::Expert(_) => sim_harness::rollout::Sequencing::Selector(&phase),
-    };
     let options = sim_harness::render::RenderOptions::default();
-    let rendered = sim_harness::render::render_evaluation(
-        scene,
-        task,
-        bytes,
-        harness_sequencing,
-        results,
-        sim_harness::render::EVAL_RENDER_EPISODES,
-        out,
-        &options,
-    )
-    .map_err(|e| TrainError::Render(e.to_string()))?;
+    let rendered = sequencing
+        .in_rollout(|sequencing| {
+            sim_harness::render::render_evaluation(
+                scene,
+                task,
+                bytes,
+                sequencing,
+                results,
+                sim_harness::render::EVAL_RENDER_EPISODES,
+                out,
+                &options,
+            )
+        })
+        .map_err(|e| TrainError::Render(e.to_string()))?;
     eprintln!("{}", rendered.summary(out, &options));
     Ok(())
 }
@@ -564,6 +588,8 @@ fn run(cli: Cli) -> Result<()> {
             episodes,
             sequencing,
             render,
+            trace,
+            trace_episodes,
             profile,
             perturb,
         } => eval_run(
@@ -572,6 +598,7 @@ fn run(cli: Cli) -> Result<()> {
             episodes,
             &sequencing,
             (render, profile, perturb),
+            trace.map(|path| (path, trace_episodes)),
         ),
         Command::Sweep {
             seeds,

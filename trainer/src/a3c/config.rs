@@ -26,6 +26,22 @@ pub enum Schedule {
     OnCompletion,
 }
 
+/// Which state the dense reward's precondition penalty judges a choice on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum PreconditionFrom {
+    /// The simulator's true state (a privileged training signal). Under sensor noise it
+    /// can ask for what the arbiter cannot see: an approach head that has centred the
+    /// gripper on the block as sensed, off by the camera's bias, is "not aligned" on the
+    /// true state, so grasp is penalised there and the arbiter keeps approach for the
+    /// rest of the episode.
+    TrueState,
+    /// What the sensors report (through the estimator, when there is one): the arbiter
+    /// learns the precondition it can observe, which is the one its heads act on. The
+    /// same as the true state under ideal conditions.
+    Sensed,
+}
+
 /// How the choreographer's periodic deterministic evaluations end training.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -84,6 +100,11 @@ pub struct A3cConfig {
     pub success_reward: f64,
     /// Dense condition: penalty for choosing a behaviour whose precondition does not hold.
     pub wrong_choice_penalty: f64,
+    /// Dense condition: the state whose precondition the penalty checks (the sensed one by
+    /// default). Configurations written before it existed read as the true state, which
+    /// they were trained with.
+    #[serde(default = "precondition_before_the_option")]
+    pub precondition_from: PreconditionFrom,
     /// Decisions per optimiser step (n-step updates, truncated backpropagation in time).
     pub segment: usize,
     /// Normalise each episode's advantages to zero mean and unit deviation. Right for the
@@ -122,6 +143,10 @@ fn constant_lr() -> f64 {
     1.0
 }
 
+fn precondition_before_the_option() -> PreconditionFrom {
+    PreconditionFrom::TrueState
+}
+
 fn knock_gate_default() -> f64 {
     0.95
 }
@@ -147,6 +172,7 @@ impl Default for A3cConfig {
             schedule: Schedule::EveryStep,
             success_reward: 2.0,
             wrong_choice_penalty: 0.5,
+            precondition_from: PreconditionFrom::Sensed,
             segment: 10,
             normalize_advantages: true,
             persistence: 0.0,
@@ -281,6 +307,16 @@ impl A3cConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_configuration_written_before_precondition_from_reads_as_the_true_state() {
+        let mut written = serde_json::to_value(A3cConfig::default()).expect("serialises");
+        assert_eq!(written["precondition_from"], "sensed");
+        let fields = written.as_object_mut().expect("an object");
+        fields.remove("precondition_from");
+        let read: A3cConfig = serde_json::from_value(written).expect("reads back");
+        assert_eq!(read.precondition_from, PreconditionFrom::TrueState);
+    }
 
     #[test]
     fn the_learning_rate_falls_linearly_to_its_final_fraction() {

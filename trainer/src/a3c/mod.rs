@@ -28,7 +28,7 @@ use sim_harness::seeds::{Stream, episode_seed};
 use sim_harness::{Scene, Task};
 
 pub use checkpoint::{ChoreoLog, ChoreoProgress, Success};
-pub use config::{A3cConfig, Reward, Schedule, StopRule};
+pub use config::{A3cConfig, PreconditionFrom, Reward, Schedule, StopRule};
 pub use loss::{discounted_returns, gae};
 
 use crate::error::{Result, TrainError};

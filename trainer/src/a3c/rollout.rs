@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use sim_harness::rollout::{Agent, Conditions, drive_episode_in};
 use sim_harness::{FetchEnv, Step};
 
-use super::config::{A3cConfig, Reward, Schedule};
+use super::config::{A3cConfig, PreconditionFrom, Reward, Schedule};
 use crate::error::{Result, TrainError};
 use crate::expert::{Expert, Input};
 use crate::model::{self, Model};
@@ -41,7 +41,8 @@ struct Choreographer<'a> {
     c: Tensor,
     active: Option<Behaviour>,
     /// The true state's policy input of the step being acted on: the dense reward is a
-    /// training signal of the simulator, computed from the true state, while the arbiter
+    /// training signal of the simulator, computed from the true state (its precondition
+    /// penalty optionally from the sensed input: [`PreconditionFrom`]), while the arbiter
     /// and heads see only what the sensors report.
     truth: Input,
 }
@@ -51,6 +52,28 @@ fn sample_categorical(probs: &[f32], rng: &mut ChaCha8Rng) -> Result<usize> {
     let choice = WeightedIndex::new(probs)
         .map_err(|_| TrainError::Invariant("arbiter probabilities are not a distribution"))?;
     Ok(choice.sample(rng))
+}
+
+/// Whether choosing `behaviour` was admissible (its precondition holds on the state
+/// [`A3cConfig::precondition_from`] names: `sensed` or `truth`), and the decision's
+/// immediate reward: the dense condition's penalty when it was not.
+fn choice_penalty(
+    config: &A3cConfig,
+    expert: &Expert,
+    behaviour: Behaviour,
+    sensed: &Input,
+    truth: &Input,
+) -> (bool, f64) {
+    let judged = match config.precondition_from {
+        PreconditionFrom::TrueState => truth,
+        PreconditionFrom::Sensed => sensed,
+    };
+    let admissible = expert.precondition(behaviour, judged);
+    let penalty = match config.reward {
+        Reward::Dense if !admissible => -config.wrong_choice_penalty,
+        _ => 0.0,
+    };
+    (admissible, penalty)
 }
 
 impl Choreographer<'_> {
@@ -74,11 +97,8 @@ impl Choreographer<'_> {
         self.traj.repeats.push(previous == Some(choice));
         let behaviour =
             Behaviour::from_index(choice).ok_or(TrainError::Invariant("bad behaviour index"))?;
-        let admissible = self.expert.precondition(behaviour, &self.truth);
-        let penalty = match self.config.reward {
-            Reward::Dense if !admissible => -self.config.wrong_choice_penalty,
-            _ => 0.0,
-        };
+        let (admissible, penalty) =
+            choice_penalty(self.config, self.expert, behaviour, input, &self.truth);
         self.traj.admissible += usize::from(admissible);
         self.traj.inputs.push(*input);
         self.traj.choices.push(choice);
@@ -183,6 +203,67 @@ pub(super) fn rollout(
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    /// A gripper hovering 4 cm over the block, centred on it as sensed and 1.5 cm off it
+    /// in truth (a camera bias the estimator cannot see).
+    fn hover_off_by_the_bias() -> (Input, Input) {
+        use sim_harness::layout::{GRIPPER_STATE, OBJECT_REL_POS};
+        let mut sensed = [0.0f32; 28];
+        sensed[GRIPPER_STATE].copy_from_slice(&[0.05, 0.05]);
+        sensed[OBJECT_REL_POS].copy_from_slice(&[0.002, -0.001, -0.04]);
+        let mut truth = sensed;
+        truth[OBJECT_REL_POS.start] = 0.015;
+        (sensed, truth)
+    }
+
+    #[test]
+    fn the_precondition_penalty_judges_the_state_the_configuration_names() {
+        let expert = Expert::new(
+            sim_harness::Object::Cube,
+            0.425,
+            crate::expert::ExpertConfig::default(),
+        );
+        let (sensed, truth) = hover_off_by_the_bias();
+        assert_eq!(expert.phase(&sensed), Behaviour::Grasp);
+        assert_eq!(expert.phase(&truth), Behaviour::Approach);
+        let on = |from| A3cConfig {
+            precondition_from: from,
+            ..A3cConfig::default()
+        };
+        let penalty = -A3cConfig::default().wrong_choice_penalty;
+        let truth_judged = on(PreconditionFrom::TrueState);
+        assert_eq!(
+            choice_penalty(&truth_judged, &expert, Behaviour::Grasp, &sensed, &truth),
+            (false, penalty)
+        );
+        assert_eq!(
+            choice_penalty(&truth_judged, &expert, Behaviour::Approach, &sensed, &truth),
+            (true, 0.0)
+        );
+        let sensed_judged = on(PreconditionFrom::Sensed);
+        assert_eq!(
+            choice_penalty(&sensed_judged, &expert, Behaviour::Grasp, &sensed, &truth),
+            (true, 0.0)
+        );
+        assert_eq!(
+            choice_penalty(
+                &sensed_judged,
+                &expert,
+                Behaviour::Approach,
+                &sensed,
+                &truth
+            ),
+            (false, penalty)
+        );
+        let sparse = A3cConfig {
+            reward: Reward::Sparse,
+            ..sensed_judged
+        };
+        assert_eq!(
+            choice_penalty(&sparse, &expert, Behaviour::Approach, &sensed, &truth),
+            (false, 0.0)
+        );
+    }
 
     #[test]
     fn categorical_sampling_follows_the_probabilities() {
