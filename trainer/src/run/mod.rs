@@ -171,10 +171,13 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
 /// Says on stderr when the heads passed on to the choreographer fall short: the pipeline
 /// stage spent its budget without evidence that they clear its threshold, or their
 /// expert-sequenced success on the final episodes is below it. The summary records both.
+/// Heads taken from an earlier run (`behaviours_from`) had their pipeline stage there, and
+/// its evidence is in that run's summary, so only the second applies.
 fn report_heads(config: &RunConfig, bc: &BcTrainer, composed: &crate::evaluate::EvalReport) {
     let threshold = config.bc.heads_threshold;
     let proven = bc.heads_evidence.is_some_and(|v| v.stops);
-    if config.bc.pipeline_budget > 0 && !proven {
+    let trained_here = config.behaviours_from.is_none();
+    if trained_here && config.bc.pipeline_budget > 0 && !proven {
         eprintln!(
             "warning: the behaviour heads were not shown to reach {:.1} % sequenced by the \
              expert within the pipeline budget ({} episodes); last evidence: {}",
