@@ -115,9 +115,18 @@ struct Train {
     #[arg(long, value_enum, default_value = "sensed")]
     precondition_from: PreconditionFrom,
     /// The choreographer's learning rate falls linearly to this fraction of its start at
-    /// the end of its budget; 1 keeps it constant [default: 1].
+    /// the end of its budget; 1 keeps it constant [default: 0.1 for dense rewards, 1 for
+    /// sparse ones].
     #[arg(long)]
     final_lr_fraction: Option<f64>,
+    /// Weight of the choreographer's entropy bonus [default: 0.01 for dense rewards, 0.001
+    /// for sparse ones].
+    #[arg(long)]
+    entropy_coef: Option<f64>,
+    /// Normalise each choreographer episode's advantages to zero mean and unit deviation
+    /// [default: true for dense rewards, false for sparse ones].
+    #[arg(long)]
+    normalize_advantages: Option<bool>,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     #[arg(long, default_value_t = 100)]
     eval_every: usize,
@@ -276,6 +285,10 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
             .final_lr_fraction
             .unwrap_or(defaults.final_lr_fraction),
         self_imitation: train.self_imitation.unwrap_or(defaults.self_imitation),
+        entropy_coef: train.entropy_coef.unwrap_or(defaults.entropy_coef),
+        normalize_advantages: train
+            .normalize_advantages
+            .unwrap_or(defaults.normalize_advantages),
         schedule: train.schedule,
         persistence: train.persistence.unwrap_or(defaults.persistence),
         stop_rule: train.stop_rule,

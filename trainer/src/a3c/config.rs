@@ -72,7 +72,9 @@ pub struct A3cConfig {
     pub learning_rate: f64,
     /// The learning rate falls linearly from `learning_rate` to this fraction of it at
     /// the end of the budget (1: constant), so late updates refine the greedy policy
-    /// instead of swinging it. Configurations written before it existed read as 1.
+    /// instead of swinging it: Adam's steps keep their size however good the policy is,
+    /// and per-episode advantage normalisation gives a nearly perfect episode's residuals
+    /// unit scale. Configurations written before it existed read as 1.
     #[serde(default = "constant_lr")]
     pub final_lr_fraction: f64,
     pub entropy_coef: f64,
@@ -157,7 +159,7 @@ impl Default for A3cConfig {
             gamma: 0.5,
             gae_lambda: 0.95,
             learning_rate: 3e-3,
-            final_lr_fraction: 1.0,
+            final_lr_fraction: 0.1,
             entropy_coef: 0.01,
             value_coef: 0.25,
             grad_clip: 1.0,
@@ -279,7 +281,9 @@ impl A3cConfig {
     }
 
     /// The defaults for `reward`, in one place. Dense (the `Default`): short horizon
-    /// (γ = 0.5, its rewards are immediate), per-episode advantage normalisation. Sparse:
+    /// (γ = 0.5, its rewards are immediate), per-episode advantage normalisation, a
+    /// learning rate falling to a tenth over the budget (it halved the worst of ten seeds'
+    /// training episodes, README "Seed sweeps"). Sparse:
     /// γ = 0.99 (the reward must reach back across the episode), no normalisation, a lower
     /// learning rate, a smaller entropy bonus (the deployed arbiter takes the most likely
     /// behaviour, so the sampled one must not stay undecided), persistent exploration early
@@ -292,6 +296,7 @@ impl A3cConfig {
                 reward,
                 gamma: 0.99,
                 learning_rate: 1e-3,
+                final_lr_fraction: 1.0,
                 normalize_advantages: false,
                 entropy_coef: 0.001,
                 persistence: 0.75,
@@ -330,11 +335,14 @@ mod tests {
         assert!((config.learning_rate_at(500) - 5.5e-4).abs() < 1e-15);
         assert!((config.learning_rate_at(1000) - 1e-4).abs() < 1e-15);
         assert!((config.learning_rate_at(5000) - 1e-4).abs() < 1e-15);
-        let constant = A3cConfig::default();
+        let constant = A3cConfig::for_reward(Reward::Sparse);
+        assert_eq!(constant.final_lr_fraction, 1.0);
         assert_eq!(
             constant.learning_rate_at(0),
             constant.learning_rate_at(1400)
         );
+        let dense = A3cConfig::for_reward(Reward::Dense);
+        assert!(dense.learning_rate_at(dense.budget) < dense.learning_rate_at(0) / 9.0);
     }
 
     #[test]
