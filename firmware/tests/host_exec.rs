@@ -5,6 +5,7 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use firmware::frame::{self, MAX_FRAME, NackReason, Payload};
 use policy_core::{ModelKind, Precision};
@@ -25,13 +26,18 @@ fn scene() -> &'static Scene {
 }
 
 /// A random-weight blob written to a temp dir that lives for the test binary.
+///
+/// Each call writes its own file: tests run in parallel, and rewriting a shared path
+/// would truncate it under a `firmware-host` that another test has just started.
 fn blob_file(kind: ModelKind, precision: Precision) -> (PathBuf, Vec<u8>) {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    static CALLS: AtomicUsize = AtomicUsize::new(0);
     let dir = DIR.get_or_init(|| tempfile::tempdir().unwrap());
     let blob = export::encode(&export::Checkpoint::random(kind, 21), precision).unwrap();
+    let call = CALLS.fetch_add(1, Ordering::Relaxed);
     let path = dir
         .path()
-        .join(format!("{}-{}.blob", kind.name(), precision.name()));
+        .join(format!("{}-{}-{call}.blob", kind.name(), precision.name()));
     std::fs::write(&path, &blob).unwrap();
     (path, blob)
 }
