@@ -127,6 +127,10 @@ struct Train {
     /// [default: true for dense rewards, false for sparse ones].
     #[arg(long)]
     normalize_advantages: Option<bool>,
+    /// Dense reward: the penalty for choosing a behaviour whose precondition does not hold
+    /// (the immediate cost of, say, leaving a carry) [default: 0.5].
+    #[arg(long, value_parser = parse_penalty)]
+    wrong_choice_penalty: Option<f64>,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     #[arg(long, default_value_t = 100)]
     eval_every: usize,
@@ -267,17 +271,11 @@ fn threads(requested: Option<usize>) -> usize {
     requested.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
-/// `trainer all`, `trainer behaviours` (no choreographer) and `trainer choreographer`
-/// (no behaviour cloning: the behaviours come `from` an earlier run).
-fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result<()> {
-    let threads = threads(train.common.threads);
-    let bc = BcConfig {
-        stage_budget: train.stage_budget,
-        pipeline_budget: train.pipeline_budget,
-        ..BcConfig::default()
-    };
+/// The choreographer's configuration: the reward's defaults, overridden by the options
+/// given.
+fn choreographer_config(train: &Train) -> A3cConfig {
     let defaults = A3cConfig::for_reward(train.reward);
-    let a3c = A3cConfig {
+    A3cConfig {
         gamma: train.gamma.unwrap_or(defaults.gamma),
         budget: train.choreographer_budget.unwrap_or(defaults.budget),
         run_budget: train.run_budget.or(defaults.run_budget),
@@ -289,6 +287,9 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         normalize_advantages: train
             .normalize_advantages
             .unwrap_or(defaults.normalize_advantages),
+        wrong_choice_penalty: train
+            .wrong_choice_penalty
+            .unwrap_or(defaults.wrong_choice_penalty),
         schedule: train.schedule,
         persistence: train.persistence.unwrap_or(defaults.persistence),
         stop_rule: train.stop_rule,
@@ -296,7 +297,19 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         knock_threshold: train.knock_threshold,
         precondition_from: train.precondition_from,
         ..defaults
+    }
+}
+
+/// `trainer all`, `trainer behaviours` (no choreographer) and `trainer choreographer`
+/// (no behaviour cloning: the behaviours come `from` an earlier run).
+fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result<()> {
+    let threads = threads(train.common.threads);
+    let bc = BcConfig {
+        stage_budget: train.stage_budget,
+        pipeline_budget: train.pipeline_budget,
+        ..BcConfig::default()
     };
+    let a3c = choreographer_config(&train);
     let config = RunConfig {
         task: train.common.task,
         object: train.common.object,
@@ -655,7 +668,56 @@ fn parse_share(text: &str) -> std::result::Result<f64, String> {
     }
 }
 
+/// A finite penalty of at least 0 (`--wrong-choice-penalty`).
+fn parse_penalty(text: &str) -> std::result::Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(penalty) if penalty.is_finite() && penalty >= 0.0 => Ok(penalty),
+        _ => Err(format!("`{text}` is not a finite penalty of at least 0")),
+    }
+}
+
 /// A `--profile` / `--train-profile` value.
 fn parse_profile(name: &str) -> std::result::Result<Profile, String> {
     Profile::named(name).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn option_parsers_refuse_values_outside_their_range_by_name() {
+        assert_eq!(parse_share("0.25"), Ok(0.25));
+        for bad in ["1.5", "-0.1", "NaN", "a quarter"] {
+            let err = parse_share(bad).expect_err(bad);
+            assert!(err.contains(bad), "{err}");
+        }
+        assert_eq!(parse_penalty("1"), Ok(1.0));
+        assert_eq!(parse_penalty("0"), Ok(0.0));
+        for bad in ["-0.5", "inf", "NaN", "half"] {
+            let err = parse_penalty(bad).expect_err(bad);
+            assert!(err.contains(bad), "{err}");
+        }
+    }
+
+    #[test]
+    fn the_wrong_choice_penalty_reaches_the_choreographer_config() {
+        let cli = Cli::try_parse_from(["trainer", "all", "--wrong-choice-penalty", "1.5"])
+            .expect("a valid command line");
+        let Command::All(train) = cli.command else {
+            panic!("parsed as another command");
+        };
+        assert_eq!(choreographer_config(&train).wrong_choice_penalty, 1.5);
+        let Command::All(defaults) = Cli::try_parse_from(["trainer", "all"])
+            .expect("a valid command line")
+            .command
+        else {
+            panic!("parsed as another command");
+        };
+        assert_eq!(
+            choreographer_config(&defaults).wrong_choice_penalty,
+            A3cConfig::default().wrong_choice_penalty
+        );
+        assert!(Cli::try_parse_from(["trainer", "all", "--wrong-choice-penalty", "-1"]).is_err());
+    }
 }
