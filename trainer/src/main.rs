@@ -81,15 +81,15 @@ struct Train {
     ideal_share: f64,
     /// Discount of the choreographer [default: 0.5 for dense rewards, which are immediate;
     /// 0.99 for sparse ones, which must reach back across the episode].
-    #[arg(long)]
+    #[arg(long, value_parser = parse_share)]
     gamma: Option<f64>,
     /// Weight of the choreographer's self-imitation loss, which replays its own successful
     /// episodes; 0 turns it off [default: 0 for dense rewards, 1 for sparse ones].
-    #[arg(long)]
+    #[arg(long, value_parser = parse_non_negative)]
     self_imitation: Option<f64>,
     /// Probability that the choreographer's exploration keeps its previous choice, falling
     /// to 0 at half its budget [default: 0 for dense rewards, 0.75 for sparse ones].
-    #[arg(long)]
+    #[arg(long, value_parser = parse_share)]
     persistence: Option<f64>,
     /// Episode budget of the choreographer [default: 1500 for dense rewards, 2800 for
     /// sparse ones].
@@ -117,11 +117,11 @@ struct Train {
     /// The choreographer's learning rate falls linearly to this fraction of its start at
     /// the end of its budget; 1 keeps it constant [default: 0.1 for dense rewards, 1 for
     /// sparse ones].
-    #[arg(long)]
+    #[arg(long, value_parser = parse_share)]
     final_lr_fraction: Option<f64>,
     /// Weight of the choreographer's entropy bonus [default: 0.01 for dense rewards, 0.001
     /// for sparse ones].
-    #[arg(long)]
+    #[arg(long, value_parser = parse_non_negative)]
     entropy_coef: Option<f64>,
     /// Normalise each choreographer episode's advantages to zero mean and unit deviation
     /// [default: true for dense rewards, false for sparse ones].
@@ -129,7 +129,7 @@ struct Train {
     normalize_advantages: Option<bool>,
     /// Dense reward: the penalty for choosing a behaviour whose precondition does not hold
     /// (the immediate cost of, say, leaving a carry) [default: 0.5].
-    #[arg(long, value_parser = parse_penalty)]
+    #[arg(long, value_parser = parse_non_negative)]
     wrong_choice_penalty: Option<f64>,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     #[arg(long, default_value_t = 100)]
@@ -660,19 +660,20 @@ fn main() -> ExitCode {
     }
 }
 
-/// A share between 0 and 1 (`--choreographer-knocks`).
+/// A share between 0 and 1 (`--choreographer-knocks`, `--gamma`, `--final-lr-fraction`, …).
 fn parse_share(text: &str) -> std::result::Result<f64, String> {
     match text.parse::<f64>() {
         Ok(share) if (0.0..=1.0).contains(&share) => Ok(share),
-        _ => Err(format!("`{text}` is not a share between 0 and 1")),
+        _ => Err(format!("`{text}` is not a number between 0 and 1")),
     }
 }
 
-/// A finite penalty of at least 0 (`--wrong-choice-penalty`).
-fn parse_penalty(text: &str) -> std::result::Result<f64, String> {
+/// A finite number of at least 0 (weights and penalties: `--entropy-coef`,
+/// `--self-imitation`, `--wrong-choice-penalty`).
+fn parse_non_negative(text: &str) -> std::result::Result<f64, String> {
     match text.parse::<f64>() {
-        Ok(penalty) if penalty.is_finite() && penalty >= 0.0 => Ok(penalty),
-        _ => Err(format!("`{text}` is not a finite penalty of at least 0")),
+        Ok(value) if value.is_finite() && value >= 0.0 => Ok(value),
+        _ => Err(format!("`{text}` is not a finite number of at least 0")),
     }
 }
 
@@ -692,10 +693,10 @@ mod tests {
             let err = parse_share(bad).expect_err(bad);
             assert!(err.contains(bad), "{err}");
         }
-        assert_eq!(parse_penalty("1"), Ok(1.0));
-        assert_eq!(parse_penalty("0"), Ok(0.0));
+        assert_eq!(parse_non_negative("1"), Ok(1.0));
+        assert_eq!(parse_non_negative("0"), Ok(0.0));
         for bad in ["-0.5", "inf", "NaN", "half"] {
-            let err = parse_penalty(bad).expect_err(bad);
+            let err = parse_non_negative(bad).expect_err(bad);
             assert!(err.contains(bad), "{err}");
         }
     }
@@ -718,6 +719,16 @@ mod tests {
             choreographer_config(&defaults).wrong_choice_penalty,
             A3cConfig::default().wrong_choice_penalty
         );
-        assert!(Cli::try_parse_from(["trainer", "all", "--wrong-choice-penalty", "-1"]).is_err());
+        for (option, bad) in [
+            ("--wrong-choice-penalty", "-1"),
+            ("--entropy-coef", "-0.01"),
+            ("--self-imitation", "inf"),
+            ("--gamma", "1.5"),
+            ("--persistence", "-0.5"),
+            ("--final-lr-fraction", "2"),
+        ] {
+            let refused = Cli::try_parse_from(["trainer", "all", option, bad]);
+            assert!(refused.is_err(), "{option} {bad} was accepted");
+        }
     }
 }
