@@ -701,22 +701,24 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_wrong_choice_penalty_reaches_the_choreographer_config() {
-        let cli = Cli::try_parse_from(["trainer", "all", "--wrong-choice-penalty", "1.5"])
-            .expect("a valid command line");
-        let Command::All(train) = cli.command else {
-            panic!("parsed as another command");
-        };
-        assert_eq!(choreographer_config(&train).wrong_choice_penalty, 1.5);
-        let Command::All(defaults) = Cli::try_parse_from(["trainer", "all"])
+    /// The options of `trainer all OPTIONS`.
+    fn all(options: &[&str]) -> Train {
+        let args = ["trainer", "all"].iter().chain(options);
+        match Cli::try_parse_from(args)
             .expect("a valid command line")
             .command
-        else {
-            panic!("parsed as another command");
-        };
+        {
+            Command::All(train) => train,
+            _ => panic!("parsed as another command"),
+        }
+    }
+
+    #[test]
+    fn the_wrong_choice_penalty_reaches_the_choreographer_config() {
+        let train = all(&["--wrong-choice-penalty", "1.5"]);
+        assert_eq!(choreographer_config(&train).wrong_choice_penalty, 1.5);
         assert_eq!(
-            choreographer_config(&defaults).wrong_choice_penalty,
+            choreographer_config(&all(&[])).wrong_choice_penalty,
             A3cConfig::default().wrong_choice_penalty
         );
         for (option, bad) in [
