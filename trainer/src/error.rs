@@ -63,9 +63,21 @@ pub enum TrainError {
     /// A command-line value is not one the trainer knows.
     #[error("{0}")]
     Usage(String),
-    /// A choreographer worker thread panicked or poisoned the shared state.
-    #[error("an A3C worker thread panicked")]
+    /// A worker thread (a choreographer rollout, an evaluation) panicked or poisoned
+    /// shared state.
+    #[error("a worker thread panicked")]
     WorkerPanicked,
+    /// A stage of a run missed its target; the run directory's summary.json says so.
+    #[error(
+        "the run failed at stage {stage}: {reached}; {} has status failed, and `latest` was \
+         left where it was",
+        dir.display()
+    )]
+    StageFailed {
+        stage: String,
+        reached: String,
+        dir: PathBuf,
+    },
     /// The test seam `RunConfig::halt_after` stopped the run after a checkpoint.
     #[error("halted after the checkpoint at {0} training episodes")]
     Halted(usize),

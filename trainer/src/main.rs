@@ -144,9 +144,10 @@ struct Train {
     evidence_offset: usize,
     #[arg(long, default_value_t = 1000)]
     eval_episodes: usize,
-    /// Run directory.
-    #[arg(long = "run-dir", default_value = "runs/latest")]
-    run_dir: PathBuf,
+    /// Run directory [default: runs/<object>-<reward>-seed<seed>; `runs/latest` points at
+    /// the last run that succeeded].
+    #[arg(long = "run-dir")]
+    run_dir: Option<PathBuf>,
     /// Write a resume checkpoint every this many training episodes (and after every
     /// behaviour-cloning stage); 0 turns checkpoints off.
     #[arg(long, default_value_t = 100)]
@@ -235,9 +236,12 @@ enum Command {
         /// Seeds, both ends included: `1..10`.
         #[arg(long)]
         seeds: trainer::sweep::SeedRange,
-        /// Seeds trained at once (each with one thread).
-        #[arg(long, default_value_t = 2)]
+        /// Seeds trained at once (each with every core: learning does not depend on them).
+        #[arg(long, default_value_t = 1)]
         jobs: usize,
+        /// Go on in a sweep directory started with other options or at another commit.
+        #[arg(long)]
+        allow_mixed: bool,
         #[arg(long, default_value = "runs/sweep")]
         out: PathBuf,
         /// Episodes of each run's expert-sequenced heads evaluation.
@@ -329,7 +333,14 @@ fn train_run(train: Train, choreographer: bool, from: Option<PathBuf>) -> Result
         choreographer,
         behaviours_from: from,
         checkpoint_every: train.checkpoint_every,
-        out: train.run_dir.clone(),
+        out: train.run_dir.clone().unwrap_or_else(|| {
+            PathBuf::from("runs").join(format!(
+                "{}-{}-seed{}",
+                train.common.object.name(),
+                format!("{:?}", train.reward).to_lowercase(),
+                train.common.seed
+            ))
+        }),
         resume: train.resume,
         halt_after: None,
     };
@@ -632,6 +643,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             heads_episodes,
             trainer_args,
+            allow_mixed,
         } => sweep_run(trainer::sweep::SweepConfig {
             seeds,
             jobs,
@@ -639,6 +651,7 @@ fn run(cli: Cli) -> Result<()> {
             trainer_args,
             heads_episodes,
             exe: std::env::current_exe().map_err(TrainError::io("the trainer executable"))?,
+            allow_mixed,
         }),
         Command::Expert {
             common,

@@ -62,8 +62,8 @@ fn random_model(seed: u64) -> Model {
     Model::new(&mut rng, &mean, &std).expect("model")
 }
 
-/// The choreographer on one thread (the only deterministic schedule) for `budget`
-/// episodes, continuing the training sequence of `seed` after `first_episode`.
+/// The choreographer for `budget` episodes on two threads, continuing the training
+/// sequence of `seed` after `first_episode`.
 fn choreographer(
     scene: &Scene,
     expert: &Expert,
@@ -72,16 +72,22 @@ fn choreographer(
     seed: u64,
     first_episode: usize,
 ) -> a3c::ChoreoResult {
-    knocked_choreographer(scene, expert, model, (budget, seed, first_episode), 0.0)
+    knocked_choreographer(
+        scene,
+        expert,
+        model,
+        (budget, seed, first_episode),
+        (0.0, 2),
+    )
 }
 
-/// [`choreographer`] with a share `knock_share` of its episodes knocked.
+/// [`choreographer`] with a share `knock_share` of its episodes knocked, on `threads`.
 fn knocked_choreographer(
     scene: &Scene,
     expert: &Expert,
     model: &Model,
     (budget, seed, first_episode): (usize, u64, usize),
-    knock_share: f64,
+    (knock_share, threads): (f64, usize),
 ) -> a3c::ChoreoResult {
     let config = A3cConfig {
         budget,
@@ -95,7 +101,7 @@ fn knocked_choreographer(
         config: &config,
         seed,
         first_episode,
-        threads: 1,
+        threads,
         profile: Profile::ideal(),
         ideal_share: 0.0,
     };
@@ -210,6 +216,27 @@ fn without_freezing_later_stages_update_the_features() {
 }
 
 #[test]
+fn the_choreographer_learns_the_same_arbiter_on_one_two_and_four_threads() {
+    // Rounds of `envs` episodes against the same weights, updates in episode order, one
+    // generator per episode: the threads decide only how many episodes run at once.
+    let (scene, expert) = scene_and_expert();
+    let train = |threads| {
+        let model = random_model(4);
+        let result = knocked_choreographer(&scene, &expert, &model, (6, 2, 30), (0.0, threads));
+        let losses: Vec<u32> = result.log.iter().map(|l| l.loss.to_bits()).collect();
+        (model.snapshot(Part::Arbiter).expect("snapshot"), losses)
+    };
+    let one = train(1);
+    assert_eq!(one, train(2), "two threads learnt another arbiter");
+    assert_eq!(one, train(4), "four threads learnt another arbiter");
+    assert_ne!(
+        one.0,
+        random_model(4).snapshot(Part::Arbiter).expect("snapshot"),
+        "the arbiter did not train"
+    );
+}
+
+#[test]
 fn same_seed_with_one_thread_gives_identical_weights() {
     let (scene, expert) = scene_and_expert();
     let run = || {
@@ -227,21 +254,21 @@ fn same_seed_with_one_thread_gives_identical_weights() {
 }
 
 #[test]
-fn one_a3c_worker_trains_every_episode_in_order_and_only_the_arbiter_changes() {
-    // One thread: the episode order and every update are fixed, whatever the scheduler.
+fn the_choreographer_trains_every_episode_in_order_and_only_the_arbiter_changes() {
     let (scene, expert) = scene_and_expert();
     let model = random_model(4);
     let features = model.snapshot(Part::Features).expect("snapshot");
     let head = model.snapshot(Part::Head(Head::Grasp)).expect("snapshot");
     let arbiter = model.snapshot(Part::Arbiter).expect("snapshot");
     let result = choreographer(&scene, &expert, &model, 8, 2, 30);
-    assert_eq!(result.updates_per_worker, vec![8]);
+    // Two environments a round: each slot ran every other episode.
+    assert_eq!(result.updates_per_env, vec![4, 4]);
     assert_eq!(result.episodes, 8);
     // Episodes continue the run's numbering after `first_episode`, each logged once.
     let numbers: Vec<usize> = result.log.iter().map(|l| l.episode).collect();
     assert_eq!(numbers, (31..=38).collect::<Vec<_>>());
     for l in &result.log {
-        assert_eq!(l.worker, 0);
+        assert_eq!(l.worker, (l.episode - 31) % 2);
         assert!(l.decisions > 0, "episode {} made no decision", l.episode);
         assert!((0.0..=1.0).contains(&l.admissible_share));
         assert!(
@@ -264,8 +291,8 @@ fn a_knocked_choreographer_trains_on_the_longer_knocked_episodes() {
     // A knocked episode lasts KNOCK_EPISODE_STEPS, so the arbiter meets the states after
     // the knock; one decision per step.
     let (scene, expert) = scene_and_expert();
-    let knocked = knocked_choreographer(&scene, &expert, &random_model(4), (3, 2, 30), 1.0);
-    let plain = knocked_choreographer(&scene, &expert, &random_model(4), (3, 2, 30), 0.0);
+    let knocked = knocked_choreographer(&scene, &expert, &random_model(4), (3, 2, 30), (1.0, 2));
+    let plain = knocked_choreographer(&scene, &expert, &random_model(4), (3, 2, 30), (0.0, 2));
     for (l, p) in knocked.log.iter().zip(&plain.log) {
         assert_eq!(l.decisions, sim_harness::conditions::KNOCK_EPISODE_STEPS);
         assert_eq!(p.decisions, sim_harness::env::MAX_EPISODE_STEPS);

@@ -16,7 +16,9 @@ use trainer::run::record::FILE;
 use trainer::run::{RunConfig, run_all};
 
 /// A tiny one-thread run: 3 stages of 12 episodes (threshold above 1, so no stage stops
-/// early and every stage has checkpoints inside it), 20 choreographer episodes.
+/// early and every stage has checkpoints inside it), no pipeline stage, 20 choreographer
+/// episodes. It cannot meet its targets, so it ends failed at the choreographer's
+/// verification, with every file written.
 fn config(dir: &Path) -> RunConfig {
     RunConfig {
         task: Task::Rotated,
@@ -32,7 +34,7 @@ fn config(dir: &Path) -> RunConfig {
             threshold: 1.01,
             updates_per_episode: 5,
             batch_size: 64,
-            pipeline_budget: 6,
+            pipeline_budget: 0,
             pipeline_window: 2,
             heads_evidence_episodes: 4,
             ..BcConfig::default()
@@ -57,6 +59,15 @@ fn config(dir: &Path) -> RunConfig {
     }
 }
 
+/// A run that went to the end: it shipped, and failed only its verification.
+fn finished(result: trainer::error::Result<trainer::run::Summary>) {
+    match result {
+        Err(TrainError::StageFailed { stage, .. }) => assert_eq!(stage, "choreographer"),
+        Err(e) => panic!("the run did not finish: {e}"),
+        Ok(_) => panic!("a tiny run cannot meet its targets"),
+    }
+}
+
 fn read(dir: &Path, file: &str) -> Vec<u8> {
     std::fs::read(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"))
 }
@@ -64,12 +75,13 @@ fn read(dir: &Path, file: &str) -> Vec<u8> {
 #[test]
 fn a_halted_run_resumes_to_the_result_of_an_uninterrupted_one() {
     let straight_dir = tempfile::tempdir().expect("temp dir");
-    run_all(&config(straight_dir.path())).expect("uninterrupted run");
+    finished(run_all(&config(straight_dir.path())));
     let straight = straight_dir.path();
 
     // Checkpoints fall every 5 episodes and at each stage's end (12, 24, 36); the
-    // choreographer runs episodes 37–56. Halting at or after 7 stops at 10 (inside the
-    // approach stage), 21 at 24 (the grasp stage's end), 41 at 45 (inside the choreographer).
+    // choreographer runs episodes 37–56 in rounds of two. Halting at or after 7 stops at 10
+    // (inside the approach stage), 21 at 24 (the grasp stage's end), 41 at 46 (the round
+    // inside the choreographer that crosses 45).
     for halt in [7, 21, 41] {
         let dir = tempfile::tempdir().expect("temp dir");
         let halted = run_all(&RunConfig {
@@ -84,11 +96,10 @@ fn a_halted_run_resumes_to_the_result_of_an_uninterrupted_one() {
         assert!(dir.path().join(FILE).exists());
         assert!(!dir.path().join("summary.json").exists());
 
-        run_all(&RunConfig {
+        finished(run_all(&RunConfig {
             resume: true,
             ..config(dir.path())
-        })
-        .unwrap_or_else(|e| panic!("resume after halting at {halt}: {e}"));
+        }));
         assert_eq!(
             summary_without_times(straight),
             summary_without_times(dir.path()),

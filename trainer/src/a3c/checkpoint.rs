@@ -1,9 +1,8 @@
-//! The choreographer's progress: what workers update after each episode (behind one lock,
-//! see [`super::worker`]), what a resume checkpoint stores of it, and its restore.
+//! The choreographer's progress: what each round records after its episodes (see
+//! [`super::rounds`]), what a resume checkpoint stores of it, and its restore.
 
 use candle_core::Tensor;
 use policy_core::arch::Part;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
@@ -16,6 +15,7 @@ use crate::resume::{self, Tensors, names};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ChoreoLog {
     pub episode: usize,
+    /// The environment slot of its round that ran it ([`crate::a3c::A3cConfig::envs`]).
     pub worker: usize,
     pub success: bool,
     pub rolling_success: f64,
@@ -42,11 +42,10 @@ pub struct ChoreoProgress {
     /// Confirmations of passes spent so far (records written before they existed: 0).
     #[serde(default)]
     pub confirmations: usize,
-    /// Each worker's generator after its last finished episode.
-    pub rngs: Vec<ChaCha8Rng>,
     pub env_time_s: f64,
-    /// Training episodes each worker finished (one or more optimiser steps each).
-    pub updates_per_worker: Vec<usize>,
+    /// Training episodes each environment slot of a round ran (one or more optimiser
+    /// steps each).
+    pub updates_per_env: Vec<usize>,
     /// The self-imitation buffer, oldest first (inputs travel as the tensor
     /// [`names::CHOREO_SUCCESS_INPUTS`]).
     pub successes: Vec<Success>,
@@ -62,8 +61,8 @@ pub struct Success {
     pub returns: Vec<f64>,
 }
 
-/// The workers' shared progress: the record a checkpoint stores (its `episodes` is set
-/// when one is taken) and a copy of the best evaluated arbiter.
+/// The choreographer's progress: the record a checkpoint stores and a copy of the best
+/// evaluated arbiter.
 #[derive(Clone)]
 pub(super) struct State {
     pub record: ChoreoProgress,
@@ -71,8 +70,8 @@ pub(super) struct State {
 }
 
 impl State {
-    /// A fresh run with these worker generators.
-    pub fn fresh(rngs: Vec<ChaCha8Rng>) -> State {
+    /// A fresh run over `envs` environment slots.
+    pub fn fresh(envs: usize) -> State {
         State {
             record: ChoreoProgress {
                 episodes: 0,
@@ -82,8 +81,7 @@ impl State {
                 best_evidence: None,
                 best_rank: None,
                 confirmations: 0,
-                updates_per_worker: vec![0; rngs.len()],
-                rngs,
+                updates_per_env: vec![0; envs],
                 env_time_s: 0.0,
                 successes: Vec::new(),
             },
@@ -91,23 +89,25 @@ impl State {
         }
     }
 
-    /// The state a checkpoint stored, for `fresh` (the generators of a fresh run; a
-    /// checkpoint written with fewer workers leaves the others fresh), and the optimiser
-    /// state to restore.
+    /// The state a checkpoint stored, for a run over `envs` environment slots, and the
+    /// optimiser state to restore.
     ///
     /// # Errors
-    /// [`TrainError::Restore`] when a tensor the record promises is missing or misshaped.
+    /// [`TrainError::Restore`] when a tensor the record promises is missing or misshaped,
+    /// or the checkpoint was written with another number of slots.
     pub fn restore(
-        fresh: Vec<ChaCha8Rng>,
+        envs: usize,
         progress: &ChoreoProgress,
         tensors: &Tensors,
         model: &Model,
     ) -> Result<(State, AdamState)> {
         let adam = resume::take_adam(tensors, names::CHOREO_ADAM)?;
-        let threads = fresh.len();
-        let mut rngs = fresh;
-        for (rng, saved) in rngs.iter_mut().zip(&progress.rngs) {
-            *rng = saved.clone();
+        if progress.updates_per_env.len() != envs {
+            return Err(TrainError::Restore(format!(
+                "the checkpoint's choreographer ran {} environments per round, the \
+                 configuration {envs}",
+                progress.updates_per_env.len()
+            )));
         }
         let best = match progress.best_evidence {
             Some(_) => Some(
@@ -118,8 +118,6 @@ impl State {
             None => None,
         };
         let mut record = progress.clone();
-        record.updates_per_worker.resize(threads, 0);
-        record.rngs = rngs;
         restore_success_inputs(
             &mut record.successes,
             tensors.get(names::CHOREO_SUCCESS_INPUTS),
@@ -127,8 +125,7 @@ impl State {
         Ok((State { record, best }, adam))
     }
 
-    /// The record and tensors of a checkpoint after `episodes` choreographer episodes;
-    /// the caller holds `optimiser` so no update lands meanwhile.
+    /// The record and tensors of a checkpoint after `episodes` choreographer episodes.
     ///
     /// # Errors
     /// A tensor error while copying the optimiser state.

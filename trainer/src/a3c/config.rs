@@ -109,6 +109,13 @@ pub struct A3cConfig {
     pub precondition_from: PreconditionFrom,
     /// Decisions per optimiser step (n-step updates, truncated backpropagation in time).
     pub segment: usize,
+    /// Episodes per synchronous round: rolled out against the same weights (in
+    /// parallel when the run has threads for it), then learnt from in episode order. Part
+    /// of what is learnt, so it is fixed here and never follows the machine's cores
+    /// (`--threads` only decides how many of a round's episodes run at once).
+    /// Configurations written before it existed read as 2.
+    #[serde(default = "envs_default")]
+    pub envs: usize,
     /// Normalise each episode's advantages to zero mean and unit deviation. Right for the
     /// dense reward, whose rewards come throughout the episode; wrong for the sparse one,
     /// where it would turn a failed episode's uniformly bad outcome into noise of both
@@ -153,6 +160,10 @@ fn knock_gate_default() -> f64 {
     0.95
 }
 
+fn envs_default() -> usize {
+    2
+}
+
 impl Default for A3cConfig {
     fn default() -> Self {
         A3cConfig {
@@ -176,6 +187,7 @@ impl Default for A3cConfig {
             wrong_choice_penalty: 0.5,
             precondition_from: PreconditionFrom::Sensed,
             segment: 10,
+            envs: envs_default(),
             normalize_advantages: true,
             persistence: 0.0,
             self_imitation: 0.0,

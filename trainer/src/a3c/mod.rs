@@ -1,52 +1,49 @@
 //! The choreographer (paper section III-C): an LSTM(32) actor-critic over the frozen
 //! features that picks which behaviour drives the robot, trained with A3C and GAE.
 //!
-//! One worker thread per core runs episodes against the shared parameters and applies its
-//! gradients (clipped by global norm) through one shared Adam optimiser. The behaviour heads
-//! and the feature extractor are frozen: only `arbiter.*` is optimised.
+//! Training is synchronous (A2C-style, the paper's A3C made deterministic): each round
+//! rolls out [`A3cConfig::envs`] episodes against the same weights, in parallel, then
+//! applies their gradients (clipped by global norm) through one Adam optimiser in episode
+//! order. The round's size is configuration, the threads that run it are not, so the same
+//! seed and configuration learn the same arbiter on any machine. The behaviour heads and
+//! the feature extractor are frozen: only `arbiter.*` is optimised.
 //!
 //! Read top to bottom: [`config`] (hyperparameters, stopping rules), [`rollout`] (one
-//! training episode), [`loss`] (GAE, the segment and self-imitation losses), [`worker`]
-//! (the worker loop), [`checkpoint`] (the shared progress and its resume state); [`train`]
-//! below ties them together.
+//! training episode), [`loss`] (GAE, the segment and self-imitation losses), [`rounds`]
+//! (the round loop), [`checkpoint`] (the progress and its resume state); [`train`] below
+//! ties them together.
 
 pub mod checkpoint;
 pub mod config;
 pub mod loss;
 mod rollout;
-mod worker;
-
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicUsize};
+mod rounds;
 
 use candle_nn::ParamsAdamW;
 use policy_core::arch::Part;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use sim_harness::conditions::Profile;
-use sim_harness::seeds::{Stream, episode_seed};
 use sim_harness::{Scene, Task};
 
 pub use checkpoint::{ChoreoLog, ChoreoProgress, Success};
 pub use config::{A3cConfig, PreconditionFrom, Reward, Schedule, StopRule};
 pub use loss::{discounted_returns, gae};
 
-use crate::error::{Result, TrainError};
+use crate::error::Result;
 use crate::expert::Expert;
 use crate::model::Model;
 use crate::optim::ResumableAdamW;
 use crate::resume::Tensors;
 use crate::stopping::{Judged, Verdict};
 use checkpoint::State;
-use worker::{Shared, worker_loop};
+use rounds::Rounds;
 
 /// Outcome of the choreographer stage.
 pub struct ChoreoResult {
     pub episodes: usize,
     pub env_time_s: f64,
     pub log: Vec<ChoreoLog>,
-    /// Training episodes each worker finished (each one or more optimiser steps).
-    pub updates_per_worker: Vec<usize>,
+    /// Training episodes each environment slot of a round ran.
+    pub updates_per_env: Vec<usize>,
     /// (training episodes, deterministic success) from the periodic evaluations.
     pub evaluations: Vec<(usize, f64)>,
     /// The evaluation of the arbiter that ships (none without periodic evaluations).
@@ -76,6 +73,7 @@ pub struct A3cSetup<'a> {
     pub seed: u64,
     /// Where the choreographer's episodes start in the run's training-seed sequence.
     pub first_episode: usize,
+    /// OS threads that run a round's rollouts (speed only: see [`A3cConfig::envs`]).
     pub threads: usize,
     /// The conditions training episodes run under (the arbiter and heads see the
     /// profile's sensor output; the dense reward comes from the true state).
@@ -84,17 +82,12 @@ pub struct A3cSetup<'a> {
     pub ideal_share: f64,
 }
 
-/// The generator of `worker` in a fresh run.
-fn worker_rng(seed: u64, worker: usize) -> ChaCha8Rng {
-    ChaCha8Rng::seed_from_u64(episode_seed(Stream::A3cWorker.of(seed), worker as u64))
-}
-
 /// Trains the arbiter of `model` in place. With `resume` (a checkpoint's choreographer
 /// record and tensors), training continues from it (the model's weights must already be
 /// restored). The best evaluated arbiter is left in `model`.
 ///
 /// # Errors
-/// The first tensor, simulator or hook error of any worker, a panicked worker, or a resume
+/// The first tensor, simulator or hook error, a panicked rollout thread, or a resume
 /// checkpoint that does not fit.
 pub fn train(
     setup: &A3cSetup,
@@ -109,46 +102,29 @@ pub fn train(
         ..ParamsAdamW::default()
     };
     let mut optimiser = ResumableAdamW::new(model.part_vars(Part::Arbiter), params)?;
-    let rngs: Vec<ChaCha8Rng> = (0..setup.threads.max(1))
-        .map(|w| worker_rng(setup.seed, w))
-        .collect();
+    let envs = config.envs.max(1);
     let state = match resume {
         Some((progress, tensors)) => {
-            let (state, adam) = State::restore(rngs, progress, tensors, model)?;
+            let (state, adam) = State::restore(envs, progress, tensors, model)?;
             optimiser.restore(&adam)?;
             state
         }
-        None => State::fresh(rngs),
+        None => State::fresh(envs),
     };
     let bar = crate::progress::stage_bar("choreographer", config.budget);
     bar.set_position(state.record.episodes as u64);
-    let rngs = state.record.rngs.clone();
-    let shared = Shared {
+    let mut rounds = Rounds {
+        setup,
         model,
-        optimiser: Mutex::new(optimiser),
-        next_episode: AtomicUsize::new(state.record.episodes),
-        stop: AtomicBool::new(false),
-        progress: Mutex::new(state),
-        bar,
+        optimiser,
+        state,
         hooks,
+        bar,
     };
-    std::thread::scope(|s| {
-        let handles: Vec<_> = rngs
-            .into_iter()
-            .enumerate()
-            .map(|(worker, rng)| {
-                let shared = &shared;
-                s.spawn(move || worker_loop(shared, setup, worker, rng))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or(Err(TrainError::WorkerPanicked)))
-            .collect::<Result<Vec<()>>>()
-    })?;
-    shared.bar.abandon();
-    let State { record, best } = shared.progress.into_inner()?;
-    // A3C can lose a good policy late in training: ship the best evaluated arbiter.
+    rounds.run()?;
+    rounds.bar.abandon();
+    let State { record, best } = rounds.state;
+    // Training can lose a good policy late: ship the best evaluated arbiter.
     for (var, copy) in model
         .part_vars(Part::Arbiter)
         .iter()
@@ -164,7 +140,7 @@ pub fn train(
         episodes: log.len(),
         env_time_s: record.env_time_s,
         log,
-        updates_per_worker: record.updates_per_worker,
+        updates_per_env: record.updates_per_env,
         evaluations,
         evidence: record.best_evidence,
         confirmations: record.confirmations,

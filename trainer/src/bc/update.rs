@@ -78,7 +78,17 @@ impl FeatureCache {
     }
 }
 
-/// Mean and std of each input dimension over `inputs` (std floored to stay invertible).
+/// The least std of an absolute position (gripper, block, goal; metres) in the
+/// normaliser. Inputs are clipped at ±[`crate::model::OBS_CLIP`] std after normalising,
+/// and the std comes from a few warm-up episodes: a seed whose warm-up met only low goals
+/// measured the height's std at 4.5 cm (seed 2027), which clipped every height above
+/// 0.68 m to one value, so retract could not tell a high goal from a higher gripper and
+/// drifted upward past it in 12 % of episodes. 10 cm keeps the whole workspace (table to
+/// the highest goal, 0.45 m above it) inside the clip whatever the warm-up met.
+pub(super) const POSITION_STD_FLOOR_M: f32 = 0.1;
+
+/// Mean and std of each input dimension over `inputs` (std floored to stay invertible,
+/// and to [`POSITION_STD_FLOOR_M`] for absolute positions).
 pub(super) fn normaliser(inputs: &[Input]) -> (Vec<f32>, Vec<f32>) {
     let n = inputs.len().max(1) as f64;
     let mut mean = vec![0.0f64; OBS_DIM];
@@ -93,7 +103,24 @@ pub(super) fn normaliser(inputs: &[Input]) -> (Vec<f32>, Vec<f32>) {
             *s += (f64::from(*v) - m).powi(2) / n;
         }
     }
-    let std = var.iter().map(|v| (v.sqrt() as f32).max(1e-4)).collect();
+    use sim_harness::layout::{DESIRED_GOAL, GRIP_POS, OBJECT_POS};
+    let position = |i: usize| {
+        [GRIP_POS, OBJECT_POS, DESIRED_GOAL]
+            .iter()
+            .any(|r| r.contains(&i))
+    };
+    let std = var
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let floor = if position(i) {
+                POSITION_STD_FLOOR_M
+            } else {
+                1e-4
+            };
+            (v.sqrt() as f32).max(floor)
+        })
+        .collect();
     (mean.iter().map(|m| *m as f32).collect(), std)
 }
 

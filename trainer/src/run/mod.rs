@@ -17,16 +17,17 @@ use serde::Serialize;
 use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::{Object, Scene, Task};
 
-pub use output::{StageEpisodes, Summary};
+pub use output::{RunStatus, StageEpisodes, StageFailure, Summary};
 
 use crate::a3c::{A3cConfig, Reward};
 use crate::bc::{BcConfig, BcSetup, BcTrainer, Strategy};
 use crate::error::{Result, TrainError};
-use crate::evaluate::Sequencing;
+use crate::evaluate::{EvalReport, Sequencing};
 use crate::expert::{Expert, ExpertConfig};
 use eval::Evaluator;
 use output::{Metrics, RunEvidence, write_json};
 use record::Checkpointer;
+use stages::Shipped;
 
 /// Everything a run is configured by (written to config.json).
 #[derive(Clone, Debug, Serialize)]
@@ -85,11 +86,14 @@ pub struct RunConfig {
     pub halt_after: Option<usize>,
 }
 
-/// Runs the whole pipeline and returns the summary.
+/// Runs the whole pipeline and returns the summary. Each stage verifies what it hands
+/// on; a run whose stage misses its target writes summary.json with `status: failed` and
+/// the stage, and returns [`TrainError::StageFailed`]. Only a run that succeeds moves
+/// `latest` (beside its run directory) to itself.
 ///
 /// # Errors
 /// The first error of any stage: simulator, tensor, export, evaluation, checkpoint or
-/// write (naming the file).
+/// write (naming the file), or the stage whose target the run missed.
 pub fn run_all(config: &RunConfig) -> Result<Summary> {
     let out = &config.out;
     for dir in [out.clone(), out.join("checkpoints"), out.join("plots")] {
@@ -135,12 +139,39 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         heads: bc.heads_evidence,
         ..RunEvidence::default()
     };
+    let finish = |episodes, shipped: Option<&Shipped>, failure, evidence: &RunEvidence, times| {
+        let summary = Summary::new(
+            config,
+            episodes,
+            (shipped, failure),
+            evidence,
+            times,
+            &clock,
+        );
+        write_json(&out.join("summary.json"), &summary)?;
+        match &summary.failure {
+            Some(f) => Err(TrainError::StageFailed {
+                stage: f.stage.clone(),
+                reached: f.reached.clone(),
+                dir: out.clone(),
+            }),
+            None => {
+                point_latest_at(out)?;
+                Ok(summary)
+            }
+        }
+    };
     let (kind, sequencing) = if config.strategy == Strategy::EndToEnd {
         (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd))
     } else {
         let composed = stages::export_behaviours(&bc, &eval, out)?;
         report_heads(config, &bc, &composed);
         evidence.behaviours = Some(composed);
+        if let Some(failure) = heads_failure(config, &bc) {
+            metrics.write(config, out)?;
+            let times = (train_env_time_s, clock.wall_clock_s());
+            return finish(episodes, None, Some(failure), &evidence, times);
+        }
         if config.choreographer {
             let choreo = stages::choreographer(&bc, snapshot.as_ref(), &eval)?;
             episodes.choreographer = choreo.episodes;
@@ -153,19 +184,125 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         }
     };
     metrics.periodic_evaluations(&bc);
+    let train_wall_clock_s = clock.wall_clock_s();
     let shipped = stages::ship(&bc, kind, sequencing, &eval, out)?;
     metrics.write(config, out)?;
+    let failure =
+        choreographer_failure(config, &evidence).or_else(|| final_failure(config, kind, &shipped));
+    let times = (train_env_time_s, train_wall_clock_s);
+    finish(episodes, Some(&shipped), failure, &evidence, times)
+}
 
-    let summary = Summary::new(
-        config,
-        episodes,
-        &shipped,
-        &evidence,
-        train_env_time_s,
-        &clock,
+/// The heads' verification: the pipeline stage must have stopped on its evidence (heads
+/// taken from an earlier run were verified there; without a pipeline stage there is
+/// nothing to verify).
+fn heads_failure(config: &RunConfig, bc: &BcTrainer) -> Option<StageFailure> {
+    let verified_elsewhere = config.behaviours_from.is_some() || config.bc.pipeline_budget == 0;
+    if verified_elsewhere || bc.heads_evidence.is_some_and(|v| v.stops) {
+        return None;
+    }
+    Some(StageFailure {
+        stage: "behaviours".into(),
+        reached: format!(
+            "the heads sequenced by the expert were not shown to reach {:.1} % within the \
+             pipeline budget of {} episodes (last evidence: {})",
+            100.0 * config.bc.heads_threshold,
+            config.bc.pipeline_budget,
+            evidence_text(bc.heads_evidence)
+        ),
+    })
+}
+
+/// The choreographer's verification: its stopping rule passed (a confirmed stop, or the
+/// fresh measurement of the arbiter shipped without one).
+fn choreographer_failure(config: &RunConfig, evidence: &RunEvidence) -> Option<StageFailure> {
+    let judged = matches!(
+        config.a3c.stop_rule,
+        crate::a3c::StopRule::Confirmed | crate::a3c::StopRule::LowerBound
     );
-    write_json(&out.join("summary.json"), &summary)?;
-    Ok(summary)
+    if !config.choreographer || !judged || evidence.choreographer.is_some_and(|v| v.stops) {
+        return None;
+    }
+    Some(StageFailure {
+        stage: "choreographer".into(),
+        reached: format!(
+            "the arbiter was not shown to reach {:.1} % within its budget of {} episodes \
+             (evidence: {})",
+            100.0 * config.a3c.threshold,
+            config.a3c.budget,
+            evidence_text(evidence.choreographer)
+        ),
+    })
+}
+
+/// The final evaluation's check: both shipped blobs reach the target the run verified
+/// (the choreographer's threshold, or the heads' for `trainer behaviours`) on the final
+/// episodes. End-to-end runs have no verified target.
+fn final_failure(config: &RunConfig, kind: ModelKind, shipped: &Shipped) -> Option<StageFailure> {
+    let threshold = match kind {
+        ModelKind::Deployed => config.a3c.threshold,
+        ModelKind::Behaviours => config.bc.heads_threshold,
+        ModelKind::EndToEnd => return None,
+    };
+    let short = |name: &str, e: &EvalReport| {
+        (e.success_rate < threshold).then(|| {
+            format!(
+                "the {name} blob succeeded {:.1} % of {} final episodes",
+                100.0 * e.success_rate,
+                e.episodes
+            )
+        })
+    };
+    let shortfalls: Vec<String> = [
+        short("f32", &shipped.f32_eval),
+        short("int8", &shipped.int8_eval),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    (!shortfalls.is_empty()).then(|| StageFailure {
+        stage: "final-evaluation".into(),
+        reached: format!(
+            "{}, below {:.1} %",
+            shortfalls.join(" and "),
+            100.0 * threshold
+        ),
+    })
+}
+
+/// A verdict for a person: successes of episodes and the lower bound.
+fn evidence_text(verdict: Option<crate::stopping::Verdict>) -> String {
+    verdict.map_or("none".into(), |v| {
+        format!(
+            "{}/{}, lower bound {:.2} %",
+            v.evidence.successes,
+            v.evidence.episodes,
+            100.0 * v.evidence.lower_bound
+        )
+    })
+}
+
+/// Points `latest` in `out`'s parent directory at `out` (a relative symbolic link,
+/// replaced atomically); a run directory itself named `latest` is left as it is.
+///
+/// # Errors
+/// The link could not be made (naming it).
+fn point_latest_at(out: &std::path::Path) -> Result<()> {
+    let Some(name) = out.file_name() else {
+        return Ok(());
+    };
+    if name == "latest" {
+        return Ok(());
+    }
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let link = parent.join("latest");
+    let temp = parent.join(format!(".latest.{}", std::process::id()));
+    let _ = std::fs::remove_file(&temp);
+    std::os::unix::fs::symlink(name, &temp).map_err(TrainError::io(&temp))?;
+    std::fs::rename(&temp, &link).map_err(TrainError::io(&link))
 }
 
 /// Says on stderr when the heads passed on to the choreographer fall short: the pipeline

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::a3c::ChoreoResult;
 use crate::bc::{BcTrainer, StageResult};
@@ -15,9 +15,49 @@ use super::RunConfig;
 use super::record::Checkpointer;
 use super::stages::Shipped;
 
+/// Whether a run met every target it verifies (summary.json `status`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunStatus {
+    Ok,
+    Failed,
+}
+
+/// The stage whose verification a failed run did not pass, and what it reached.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StageFailure {
+    /// `behaviours`, `choreographer` or `final-evaluation`.
+    pub stage: String,
+    /// What the stage reached against its target, for a person.
+    pub reached: String,
+}
+
+/// What a run shipped and how it did on the final evaluation (absent from a run that
+/// failed before it shipped).
+#[derive(Clone, Debug, Serialize)]
+pub struct ShippedFigures {
+    /// The final evaluation of the f32 blob: episodes, success, Wilson interval.
+    pub eval_episodes: usize,
+    pub eval_success_rate: f64,
+    pub eval_ci95: [f64; 2],
+    pub eval_success_rate_int8: f64,
+    /// The int8 blob on the final episodes knocked after the lift (runs whose
+    /// choreographer trained on knocks): success and Wilson interval.
+    pub eval_knocked_success_rate_int8: Option<f64>,
+    pub eval_knocked_ci95_int8: Option<[f64; 2]>,
+    /// The final f32 success lies in the choreographer evidence's 95 % interval.
+    pub final_inside_evidence: Option<bool>,
+    pub sim_faults: usize,
+    pub blob_bytes_f32: usize,
+    pub blob_bytes_int8: usize,
+}
+
 /// summary.json (field names fixed by the trainer issue).
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
+    /// `ok`, or `failed` with the stage in `failure`.
+    pub status: RunStatus,
+    pub failure: Option<StageFailure>,
     pub task: String,
     pub object: String,
     pub strategy: String,
@@ -37,15 +77,8 @@ pub struct Summary {
     /// Every training episode, warm-up included (the sum of `train_episodes_by_stage`).
     pub train_episodes_total: usize,
     pub train_episodes_by_stage: StageEpisodes,
-    /// The final evaluation of the f32 blob: episodes, success, Wilson interval.
-    pub eval_episodes: usize,
-    pub eval_success_rate: f64,
-    pub eval_ci95: [f64; 2],
-    pub eval_success_rate_int8: f64,
-    /// The int8 blob on the final episodes knocked after the lift (runs whose
-    /// choreographer trained on knocks): success and Wilson interval.
-    pub eval_knocked_success_rate_int8: Option<f64>,
-    pub eval_knocked_ci95_int8: Option<[f64; 2]>,
+    #[serde(flatten)]
+    pub shipped: Option<ShippedFigures>,
     /// The learnt behaviours sequenced by the expert's phase logic, before the choreographer,
     /// on the final evaluation's episodes (what the choreographer can at best ship).
     pub behaviours_expert_sequenced_success: Option<f64>,
@@ -59,12 +92,9 @@ pub struct Summary {
     /// The evaluation the shipped arbiter was chosen on (its stop, or the best lower bound
     /// when the budget ran out), on episodes independent of the final ones.
     pub choreographer_evidence: Option<Verdict>,
-    /// The final f32 success lies in the choreographer evidence's 95 % interval.
-    pub final_inside_evidence: Option<bool>,
-    pub sim_faults: usize,
-    pub blob_bytes_f32: usize,
-    pub blob_bytes_int8: usize,
     pub wall_clock_s: f64,
+    /// Wall-clock before the final evaluation: training with its stopping evidence.
+    pub train_wall_clock_s: f64,
     /// Simulator time of every episode this run simulated (training and evaluation),
     /// summed over threads; `env_time_s / wall_clock_s` is the environment's share.
     pub env_time_s: f64,
@@ -75,15 +105,16 @@ pub struct Summary {
 }
 
 impl Summary {
-    /// The summary of a finished run: its configuration, the training episodes by stage,
-    /// what shipped and how it did, the expert-sequenced behaviours' success, and the
-    /// clocks.
+    /// The summary of a run that shipped `shipped` (none: it failed before shipping) or
+    /// failed with `failure`: its configuration, the training episodes by stage, what
+    /// shipped and how it did, the expert-sequenced behaviours' success, and the clocks
+    /// (`train_wall_clock_s`: the wall clock when training ended).
     pub fn new(
         config: &RunConfig,
         episodes: StageEpisodes,
-        shipped: &Shipped,
+        (shipped, failure): (Option<&Shipped>, Option<StageFailure>),
         evidence: &RunEvidence,
-        train_env_time_s: f64,
+        (train_env_time_s, train_wall_clock_s): (f64, f64),
         clock: &Checkpointer,
     ) -> Summary {
         let eval_time = clock.eval_time();
@@ -92,8 +123,24 @@ impl Summary {
             verdict.zip(rate).map(|(v, r)| v.evidence.admits(r))
         };
         let heads_rate = behaviours.map(|b| b.success_rate);
-        let final_rate = Some(shipped.f32_eval.success_rate);
+        let shipped = shipped.map(|s| ShippedFigures {
+            eval_episodes: s.f32_eval.episodes,
+            eval_success_rate: s.f32_eval.success_rate,
+            eval_ci95: s.f32_eval.ci95,
+            eval_success_rate_int8: s.int8_eval.success_rate,
+            eval_knocked_success_rate_int8: s.int8_knocked_eval.as_ref().map(|e| e.success_rate),
+            eval_knocked_ci95_int8: s.int8_knocked_eval.as_ref().map(|e| e.ci95),
+            final_inside_evidence: inside(evidence.choreographer, Some(s.f32_eval.success_rate)),
+            sim_faults: s.f32_eval.sim_faults,
+            blob_bytes_f32: s.f32_bytes,
+            blob_bytes_int8: s.int8_bytes,
+        });
         Summary {
+            status: match failure {
+                None => RunStatus::Ok,
+                Some(_) => RunStatus::Failed,
+            },
+            failure,
             task: config.task.name().into(),
             object: config.object.name().into(),
             strategy: config.strategy.name().into(),
@@ -106,26 +153,15 @@ impl Summary {
             choreographer_knocks: config.a3c.knock_share,
             train_episodes_total: episodes.total(),
             train_episodes_by_stage: episodes,
-            eval_episodes: shipped.f32_eval.episodes,
-            eval_success_rate: shipped.f32_eval.success_rate,
-            eval_ci95: shipped.f32_eval.ci95,
-            eval_success_rate_int8: shipped.int8_eval.success_rate,
-            eval_knocked_success_rate_int8: shipped
-                .int8_knocked_eval
-                .as_ref()
-                .map(|e| e.success_rate),
-            eval_knocked_ci95_int8: shipped.int8_knocked_eval.as_ref().map(|e| e.ci95),
+            shipped,
             behaviours_expert_sequenced_success: heads_rate,
             behaviours_expert_sequenced_episodes: behaviours.map(|b| b.episodes),
             behaviours_expert_sequenced_ci95: behaviours.map(|b| b.ci95),
             heads_evidence: evidence.heads,
             heads_inside_evidence: inside(evidence.heads, heads_rate),
             choreographer_evidence: evidence.choreographer,
-            final_inside_evidence: inside(evidence.choreographer, final_rate),
-            sim_faults: shipped.f32_eval.sim_faults,
-            blob_bytes_f32: shipped.f32_bytes,
-            blob_bytes_int8: shipped.int8_bytes,
             wall_clock_s: clock.wall_clock_s(),
+            train_wall_clock_s,
             env_time_s: train_env_time_s + eval_time.env_s,
             train_env_time_s,
             eval_wall_s: eval_time.wall_s,

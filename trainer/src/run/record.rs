@@ -18,7 +18,7 @@ use crate::resume::{Snapshot, Tensors};
 pub const FILE: &str = "checkpoints/resume.safetensors";
 
 /// Bumped when [`RunRecord`] or the tensor naming changes incompatibly.
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 /// The non-tensor half of a checkpoint.
 #[derive(Clone, Debug, Serialize, Deserialize)]

@@ -1,11 +1,14 @@
 //! `trainer sweep`: the whole pipeline (`trainer all`) on a range of seeds, one run
 //! directory each, then a table and a plot of what every seed shipped.
 //!
-//! Each seed runs as a child process of the trainer's own executable with `--threads 1`
-//! (bit-reproducible, and `--jobs` children share the cores), so a seed that fails or
-//! crashes cannot take the others down. The sweep keeps no state of its own: every row is
-//! read back from its run directory, so a killed sweep started again skips the seeds whose
-//! `summary.json` is complete and resumes a partial one with `--resume`.
+//! Each seed runs as a child process of the trainer's own executable with the defaults a
+//! user gets (all cores; learning does not depend on them), so a seed that fails or
+//! crashes cannot take the others down. Every row is read back from its run directory, so
+//! a killed sweep started again skips the seeds whose `summary.json` is complete (a run
+//! that failed its verification is complete: training it again gives the same result) and
+//! resumes a partial one with `--resume`. `sweep.json` records the options and commit the
+//! sweep was started with; a later invocation with others is refused unless asked, so one
+//! sweep's records never mix configurations.
 
 mod chart;
 mod table;
@@ -66,10 +69,44 @@ pub struct SweepConfig {
     pub heads_episodes: usize,
     /// The trainer executable the children run (normally `std::env::current_exe()`).
     pub exe: PathBuf,
+    /// Go on with a sweep directory started with other options or at another commit.
+    pub allow_mixed: bool,
+}
+
+/// What a sweep directory was started with (`sweep.json`).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, Deserialize)]
+pub struct Manifest {
+    pub trainer_args: Vec<String>,
+    /// The source revision the sweep ran (`git rev-parse HEAD`, `+dirty` with uncommitted
+    /// changes; `unknown` outside a repository).
+    pub commit: String,
+}
+
+/// The source revision of the working directory's repository.
+pub fn current_commit() -> String {
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(head) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty { format!("{head}+dirty") } else { head }
+        }
+        None => "unknown".into(),
+    }
 }
 
 /// Options the sweep sets itself for each seed.
 const RESERVED: [&str; 4] = ["--seed", "--threads", "--run-dir", "--resume"];
+
+/// Where a sweep records what it was started with.
+pub const MANIFEST_FILE: &str = "sweep.json";
 
 /// Where each seed's expert-sequenced heads evaluation is written.
 pub const HEADS_FILE: &str = "heads-expert.json";
@@ -93,6 +130,16 @@ pub enum SweepError {
     Write(#[from] atomic_file::Error),
     #[error("{}: {message}", path.display())]
     Report { path: PathBuf, message: String },
+    #[error(
+        "{} was started with {earlier}, this sweep has {now}: its records would mix \
+         configurations; use another --out, or --allow-mixed to go on anyway",
+        path.display()
+    )]
+    Mixed {
+        path: PathBuf,
+        earlier: String,
+        now: String,
+    },
 }
 
 /// Why one seed has no complete row (recorded in `sweep.csv`, the sweep goes on).
@@ -117,21 +164,35 @@ pub enum SeedError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("{0}")]
+    Unverified(String),
 }
 
-/// The part of a run's `summary.json` the sweep reports.
+/// The part of a run's `summary.json` the sweep reports (a run that failed before
+/// shipping has no final evaluation).
 #[derive(Clone, Debug, Deserialize)]
 pub struct RunSummary {
+    /// Runs from before the status existed read as `ok`.
+    #[serde(default = "status_ok")]
+    pub status: crate::run::RunStatus,
+    #[serde(default)]
+    pub failure: Option<crate::run::StageFailure>,
     pub task: String,
     pub object: String,
     pub strategy: String,
     pub train_episodes_total: usize,
     pub train_episodes_by_stage: StageCounts,
-    pub eval_episodes: usize,
-    pub eval_success_rate: f64,
-    pub eval_ci95: [f64; 2],
-    pub eval_success_rate_int8: f64,
+    #[serde(default)]
+    pub eval_episodes: Option<usize>,
+    #[serde(default)]
+    pub eval_success_rate: Option<f64>,
+    #[serde(default)]
+    pub eval_ci95: Option<[f64; 2]>,
+    #[serde(default)]
+    pub eval_success_rate_int8: Option<f64>,
     pub wall_clock_s: f64,
+    #[serde(default)]
+    pub train_wall_clock_s: Option<f64>,
     /// The run's own expert-sequenced heads figure and its episode count, when the run
     /// records one; the sweep measures it itself when this is missing or smaller than
     /// [`SweepConfig::heads_episodes`].
@@ -146,6 +207,10 @@ pub struct RunSummary {
     /// The int8 blob after knocks (runs whose choreographer trained on them).
     #[serde(default)]
     pub eval_knocked_success_rate_int8: Option<f64>,
+}
+
+fn status_ok() -> crate::run::RunStatus {
+    crate::run::RunStatus::Ok
 }
 
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -205,17 +270,21 @@ pub fn sweep(config: &SweepConfig) -> Result<Vec<Row>, SweepError> {
         path: logs.clone(),
         source,
     })?;
+    let commit = check_manifest(config)?;
     let seeds: Vec<u64> = config.seeds.seeds().collect();
     let rows = Mutex::new(seeds.iter().map(|&s| Row::pending(s)).collect::<Vec<_>>());
     let next = AtomicUsize::new(0);
     let report_error: Mutex<Option<SweepError>> = Mutex::new(None);
+    let progress = Progress::new(seeds.len());
     std::thread::scope(|scope| {
         for _ in 0..config.jobs.min(seeds.len()) {
             scope.spawn(|| {
                 loop {
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(&seed) = seeds.get(i) else { break };
-                    let row = run_seed(config, seed);
+                    progress.started();
+                    let row = run_seed(config, seed, &commit);
+                    progress.finished(&row);
                     let Ok(mut rows) = rows.lock() else { break };
                     rows[i] = row;
                     if let Err(e) = write_reports(&config.out, &rows)
@@ -233,6 +302,81 @@ pub fn sweep(config: &SweepConfig) -> Result<Vec<Row>, SweepError> {
     }
     write_reports(&config.out, &rows)?;
     Ok(rows)
+}
+
+/// Writes `sweep.json` for a new sweep directory, or checks that the one there was
+/// written with the same options at the same commit ([`SweepError::Mixed`] otherwise,
+/// unless [`SweepConfig::allow_mixed`]). Returns the commit of this invocation.
+fn check_manifest(config: &SweepConfig) -> Result<String, SweepError> {
+    let path = config.out.join(MANIFEST_FILE);
+    let now = Manifest {
+        trainer_args: config.trainer_args.clone(),
+        commit: current_commit(),
+    };
+    if let Ok(text) = std::fs::read_to_string(&path) {
+        let earlier: Manifest = serde_json::from_str(&text).map_err(|e| SweepError::Report {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        if earlier != now && !config.allow_mixed {
+            let describe = |m: &Manifest| format!("[{}] at {}", m.trainer_args.join(" "), m.commit);
+            return Err(SweepError::Mixed {
+                path,
+                earlier: describe(&earlier),
+                now: describe(&now),
+            });
+        }
+        return Ok(now.commit);
+    }
+    let text = serde_json::to_string_pretty(&now).map_err(|e| SweepError::Report {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    atomic_file::write(&path, format!("{text}\n").as_bytes())?;
+    Ok(now.commit)
+}
+
+/// Seeds done, running and failed, and the time left at the pace so far, on stderr.
+struct Progress {
+    total: usize,
+    started: std::time::Instant,
+    counts: Mutex<(usize, usize, usize)>,
+}
+
+impl Progress {
+    fn new(total: usize) -> Progress {
+        Progress {
+            total,
+            started: std::time::Instant::now(),
+            counts: Mutex::new((0, 0, 0)),
+        }
+    }
+
+    fn started(&self) {
+        if let Ok(mut c) = self.counts.lock() {
+            c.1 += 1;
+        }
+    }
+
+    fn finished(&self, row: &Row) {
+        let Ok(mut c) = self.counts.lock() else {
+            return;
+        };
+        c.0 += 1;
+        c.1 = c.1.saturating_sub(1);
+        c.2 += usize::from(row.status == Status::Failed);
+        let (done, running, failed) = *c;
+        let per_seed = self.started.elapsed().as_secs_f64() / done as f64;
+        let left = (self.total - done) as f64 * per_seed;
+        eprintln!(
+            "sweep: seed {} {}; {done}/{} done ({failed} failed), {running} running, about \
+             {:.0} min left",
+            row.seed,
+            format!("{:?}", row.status).to_lowercase(),
+            self.total,
+            left / 60.0
+        );
+    }
 }
 
 /// `sweep.csv`, `sweep.md` and `sweep.svg` of `rows`, each written atomically.
@@ -253,11 +397,13 @@ fn write_reports(out: &Path, rows: &[Row]) -> Result<(), SweepError> {
     Ok(())
 }
 
-/// Trains (or resumes, or skips) one seed, evaluates its heads, and returns its row.
-fn run_seed(config: &SweepConfig, seed: u64) -> Row {
+/// Trains (or resumes, or skips) one seed, evaluates its heads, and returns its row: ok
+/// only when the run met every target it verifies.
+fn run_seed(config: &SweepConfig, seed: u64, commit: &str) -> Row {
     let dir = config.out.join(format!("seed-{seed}"));
     let log = config.out.join("logs").join(format!("seed-{seed}.log"));
     let summary_path = dir.join("summary.json");
+    let provenance = dir.join(PROVENANCE_FILE);
     let mut row = Row::pending(seed);
     let summary = match read_json::<RunSummary>(&summary_path) {
         Ok(summary) => {
@@ -271,14 +417,29 @@ fn run_seed(config: &SweepConfig, seed: u64) -> Row {
             } else {
                 Action::Trained
             };
-            train(config, seed, &dir, &log, resume).and_then(|()| read_json(&summary_path))
+            let trained = train(config, seed, &dir, &log, resume);
+            if trained.is_ok() || summary_path.exists() {
+                let _ = atomic_file::write(&provenance, commit.as_bytes());
+            }
+            // A run that failed its verification still wrote its summary: its figures
+            // and its stage are the row.
+            match read_json::<RunSummary>(&summary_path) {
+                Ok(summary) => Ok(summary),
+                Err(read) => Err(trained.err().unwrap_or(read)),
+            }
         }
     };
     let summary = match summary {
         Ok(summary) => summary,
         Err(e) => return row.failed(&e),
     };
+    row.commit = std::fs::read_to_string(&provenance).unwrap_or_else(|_| "unknown".into());
+    row.config_hash = config_hash(&dir.join("config.json"));
     row.fill_from_summary(&summary);
+    if let Some(failure) = &summary.failure {
+        row.failed_stage = failure.stage.clone();
+        return row.failed(&SeedError::Unverified(failure.reached.clone()));
+    }
     match heads(config, seed, &dir, &log, &summary) {
         Ok(Some(heads)) => row.fill_heads(&heads),
         Ok(None) => {}
@@ -286,6 +447,30 @@ fn run_seed(config: &SweepConfig, seed: u64) -> Row {
     }
     row.status = Status::Ok;
     row
+}
+
+/// Where a seed's run directory records the commit that trained it.
+const PROVENANCE_FILE: &str = "commit.txt";
+
+/// A hash (FNV-1a, 64 bits, hex) of a run's config.json without what changes from seed
+/// to seed or machine to machine (`seed`, `threads`): two rows with the same hash were
+/// made with the same configuration. `unknown` when the file is unreadable.
+fn config_hash(path: &Path) -> String {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return "unknown".into();
+    };
+    let Ok(mut value) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return "unknown".into();
+    };
+    if let Some(map) = value.as_object_mut() {
+        map.remove("seed");
+        map.remove("threads");
+    }
+    let canonical = value.to_string();
+    let hash = canonical.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    format!("{hash:016x}")
 }
 
 /// `trainer all` for one seed in `dir`.
@@ -300,8 +485,6 @@ fn train(
         "all".into(),
         "--seed".into(),
         seed.to_string(),
-        "--threads".into(),
-        "1".into(),
         "--run-dir".into(),
         dir.display().to_string(),
     ];
@@ -358,8 +541,6 @@ fn heads(
         &summary.object,
         "--seed",
         &seed.to_string(),
-        "--threads",
-        "1",
         "--out",
         &path.display().to_string(),
     ]
@@ -390,8 +571,7 @@ fn run_child(exe: &Path, args: &[String], log: &Path) -> Result<(), SeedError> {
         .stdin(Stdio::null())
         .stdout(file)
         .stderr(stderr);
-    // candle's tiny matrix products are fastest single-threaded, and the cores belong to
-    // the other jobs.
+    // candle's tiny matrix products are fastest single-threaded.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         command.env("RAYON_NUM_THREADS", "1");
     }
@@ -450,6 +630,7 @@ mod tests {
             trainer_args: args.iter().map(|s| s.to_string()).collect(),
             heads_episodes: 10,
             exe: PathBuf::from("unused"),
+            allow_mixed: false,
         };
         assert!(validate(&config(&["--reward", "sparse"])).is_ok());
         for reserved in ["--seed", "--threads=2", "--run-dir", "--resume"] {

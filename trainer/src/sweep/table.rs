@@ -59,8 +59,16 @@ pub struct Row {
     /// choreographer trained on knocks).
     pub int8_knocked_success: Option<f64>,
     pub wall_clock_s: Option<f64>,
+    /// Wall clock before the final evaluation (training with its stopping evidence).
+    pub train_wall_clock_s: Option<f64>,
     /// The final evaluation lies in the choreographer's stopping evidence's interval.
     pub final_inside_evidence: Option<bool>,
+    /// The stage whose verification the run failed (empty: none).
+    pub failed_stage: String,
+    /// The run's configuration, without seed and threads (see `config_hash`).
+    pub config_hash: String,
+    /// The commit that trained the run.
+    pub commit: String,
     pub error: String,
 }
 
@@ -90,7 +98,11 @@ impl Row {
             eval_episodes: None,
             int8_knocked_success: None,
             wall_clock_s: None,
+            train_wall_clock_s: None,
             final_inside_evidence: None,
+            failed_stage: String::new(),
+            config_hash: String::new(),
+            commit: String::new(),
             error: String::new(),
         }
     }
@@ -111,21 +123,28 @@ impl Row {
         self.episodes_end_to_end = Some(stages.end_to_end);
         self.episodes_choreographer = Some(stages.choreographer);
         self.episodes_total = Some(s.train_episodes_total);
-        self.f32_success = Some(s.eval_success_rate);
-        self.f32_ci_low = Some(s.eval_ci95[0]);
-        self.f32_ci_high = Some(s.eval_ci95[1]);
-        self.int8_success = Some(s.eval_success_rate_int8);
+        self.wall_clock_s = Some(s.wall_clock_s);
+        self.train_wall_clock_s = s.train_wall_clock_s;
+        let (Some(f32), Some(ci), Some(int8), Some(n)) = (
+            s.eval_success_rate,
+            s.eval_ci95,
+            s.eval_success_rate_int8,
+            s.eval_episodes,
+        ) else {
+            return;
+        };
+        self.f32_success = Some(f32);
+        self.f32_ci_low = Some(ci[0]);
+        self.f32_ci_high = Some(ci[1]);
+        self.int8_success = Some(int8);
         // summary.json gives the int8 rate only; its interval is over the same episodes.
-        let ok = (s.eval_success_rate_int8 * s.eval_episodes as f64).round() as usize;
-        let [lo, hi] = wilson95(ok, s.eval_episodes);
+        let ok = (int8 * n as f64).round() as usize;
+        let [lo, hi] = wilson95(ok, n);
         self.int8_ci_low = Some(lo);
         self.int8_ci_high = Some(hi);
-        self.eval_episodes = Some(s.eval_episodes);
+        self.eval_episodes = Some(n);
         self.int8_knocked_success = s.eval_knocked_success_rate_int8;
-        self.wall_clock_s = Some(s.wall_clock_s);
-        self.final_inside_evidence = s
-            .choreographer_evidence
-            .map(|v| v.evidence.admits(s.eval_success_rate));
+        self.final_inside_evidence = s.choreographer_evidence.map(|v| v.evidence.admits(f32));
     }
 
     pub fn fill_heads(&mut self, h: &HeadsReport) {
@@ -145,16 +164,26 @@ pub fn csv(rows: &[Row]) -> Result<Vec<u8>, String> {
     writer.into_inner().map_err(|e| e.to_string())
 }
 
-/// Median of `values` (mean of the middle two for an even count); `None` when empty.
-pub fn median(values: &[f64]) -> Option<f64> {
+/// The `q` quantile of `values` (0 ≤ q ≤ 1), interpolating linearly between the two
+/// nearest order statistics; `None` when empty.
+pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
     let mut v: Vec<f64> = values.to_vec();
     v.sort_by(f64::total_cmp);
-    let n = v.len();
-    match n {
-        0 => None,
-        _ if n % 2 == 1 => Some(v[n / 2]),
-        _ => Some((v[n / 2 - 1] + v[n / 2]) / 2.0),
-    }
+    let last = v.len().checked_sub(1)?;
+    let position = q.clamp(0.0, 1.0) * last as f64;
+    let (below, above) = (position.floor() as usize, position.ceil() as usize);
+    let weight = position - below as f64;
+    Some(v[below] + (v[above] - v[below]) * weight)
+}
+
+/// Median of `values` (mean of the middle two for an even count); `None` when empty.
+pub fn median(values: &[f64]) -> Option<f64> {
+    quantile(values, 0.5)
+}
+
+/// The 5th percentile of `values`.
+fn p5(values: &[f64]) -> Option<f64> {
+    quantile(values, 0.05)
 }
 
 fn percent(x: Option<f64>) -> String {
@@ -177,7 +206,7 @@ fn count(x: Option<usize>) -> String {
 /// The columns summarised by the min / median / max rows: (extract, format).
 type Column = (fn(&Row) -> Option<f64>, fn(f64) -> String);
 
-const SUMMARISED: [Column; 5] = [
+const SUMMARISED: [Column; 6] = [
     (
         |r| r.episodes_total.map(|x| x as f64),
         |x| format!("{x:.0}"),
@@ -185,17 +214,19 @@ const SUMMARISED: [Column; 5] = [
     (|r| r.heads_expert_success, |x| percent(Some(x))),
     (|r| r.f32_success, |x| percent(Some(x))),
     (|r| r.int8_success, |x| percent(Some(x))),
+    (|r| r.train_wall_clock_s, |x| format!("{x:.0} s")),
     (|r| r.wall_clock_s, |x| format!("{x:.0} s")),
 ];
 
-/// `sweep.md`: one line per seed, then min / median / max over the completed seeds, then
-/// the failed seeds' errors.
+/// `sweep.md`: one line per seed, then min / 5th percentile / median / max over every seed
+/// that has run (failed runs included: a distribution without them would flatter the
+/// recipe), then the failed seeds' errors.
 pub fn markdown(rows: &[Row]) -> String {
     let mut md = String::from(
         "| seed | training episodes (approach / grasp / retract / pipeline / choreographer) \
          | total | heads, expert-sequenced (95 % CI) | f32 (95 % CI) | int8 (95 % CI) \
-         | final inside stopping evidence | wall clock |\n\
-         |---|---|---|---|---|---|---|---|\n",
+         | final inside stopping evidence | training wall clock | wall clock |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let stages = match (r.episodes_approach, r.episodes_choreographer) {
@@ -211,7 +242,7 @@ pub fn markdown(rows: &[Row]) -> String {
         };
         let _ = writeln!(
             md,
-            "| {} | {stages} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {stages} | {} | {} | {} | {} | {} | {} | {} |",
             r.seed,
             count(r.episodes_total),
             with_ci(
@@ -223,15 +254,21 @@ pub fn markdown(rows: &[Row]) -> String {
             with_ci(r.int8_success, r.int8_ci_low, r.int8_ci_high),
             r.final_inside_evidence
                 .map_or("–", |inside| if inside { "yes" } else { "no" }),
+            r.train_wall_clock_s
+                .map_or("–".into(), |s| format!("{s:.0} s")),
             r.wall_clock_s.map_or("–".into(), |s| format!("{s:.0} s")),
         );
     }
-    let done: Vec<&Row> = rows.iter().filter(|r| r.status == Status::Ok).collect();
+    let done: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.status != Status::Pending)
+        .collect();
     for (name, pick) in [
         (
             "min",
             (|v: &[f64]| v.iter().copied().reduce(f64::min)) as fn(&[f64]) -> _,
         ),
+        ("5th percentile", p5),
         ("median", median),
         ("max", |v: &[f64]| v.iter().copied().reduce(f64::max)),
     ] {
@@ -244,8 +281,8 @@ pub fn markdown(rows: &[Row]) -> String {
             .collect();
         let _ = writeln!(
             md,
-            "| **{name}** | | {} | {} | {} | {} | | {} |",
-            cells[0], cells[1], cells[2], cells[3], cells[4]
+            "| **{name}** | | {} | {} | {} | {} | | {} | {} |",
+            cells[0], cells[1], cells[2], cells[3], cells[4], cells[5]
         );
     }
     let knocked: Vec<f64> = done.iter().filter_map(|r| r.int8_knocked_success).collect();
@@ -268,10 +305,12 @@ pub fn markdown(rows: &[Row]) -> String {
         .iter()
         .filter_map(|r| r.final_inside_evidence)
         .collect();
+    let failed = rows.iter().filter(|r| r.status == Status::Failed).count();
     let _ = writeln!(
         md,
-        "\n{} of {} seeds complete (min / median / max over those). The final evaluation \
-         lies inside the stopping evidence's 95 % interval on {} of {} judged seeds.",
+        "\n{} of {} seeds have run, {failed} of them failed (the summary rows are over every \
+         seed that ran). The final evaluation lies inside the stopping evidence's 95 % \
+         interval on {} of {} judged seeds.",
         done.len(),
         rows.len(),
         judged.iter().filter(|inside| **inside).count(),
