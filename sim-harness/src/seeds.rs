@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 /// Independent generator streams derived from one seed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stream {
-    /// The choreographer's worker generators.
+    /// The choreographer's per-episode generators (indexed by the episode).
     A3cWorker,
     /// A condition profile's sensor noise and calibration bias, per episode.
     Sensor,

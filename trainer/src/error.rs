@@ -45,6 +45,9 @@ pub enum TrainError {
     /// Some seeds of a sweep failed (each is recorded in sweep.md with its error).
     #[error("{failed} of {total} seeds failed (see sweep.md)")]
     SeedsFailed { failed: usize, total: usize },
+    /// The sweep's thread check found blobs that depend on the thread count (a bug).
+    #[error("seeds {0:?} learnt different blobs with --threads 1: learning depends on the cores")]
+    ThreadDependent(Vec<u64>),
     /// A stopping rule was configured with a threshold or confidence it cannot use.
     #[error("stopping rule: {0}")]
     Stopping(#[from] crate::stopping::StoppingError),

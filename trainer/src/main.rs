@@ -242,6 +242,10 @@ enum Command {
         /// Go on in a sweep directory started with other options or at another commit.
         #[arg(long)]
         allow_mixed: bool,
+        /// Train the first this many seeds that shipped once more with `--threads 1` and
+        /// compare their blobs byte for byte (learning must not depend on the cores).
+        #[arg(long, default_value_t = 1)]
+        thread_check: usize,
         #[arg(long, default_value = "runs/sweep")]
         out: PathBuf,
         /// Episodes of each run's expert-sequenced heads evaluation.
@@ -589,6 +593,14 @@ fn sweep_run(config: trainer::sweep::SweepConfig) -> Result<()> {
         rows.len(),
         config.out.display()
     );
+    let differing: Vec<u64> = rows
+        .iter()
+        .filter(|r| r.threads_identical == Some(false))
+        .map(|r| r.seed)
+        .collect();
+    if !differing.is_empty() {
+        return Err(TrainError::ThreadDependent(differing));
+    }
     if failed > 0 {
         return Err(TrainError::SeedsFailed {
             failed,
@@ -644,6 +656,7 @@ fn run(cli: Cli) -> Result<()> {
             heads_episodes,
             trainer_args,
             allow_mixed,
+            thread_check,
         } => sweep_run(trainer::sweep::SweepConfig {
             seeds,
             jobs,
@@ -652,6 +665,7 @@ fn run(cli: Cli) -> Result<()> {
             heads_episodes,
             exe: std::env::current_exe().map_err(TrainError::io("the trainer executable"))?,
             allow_mixed,
+            thread_check,
         }),
         Command::Expert {
             common,

@@ -271,6 +271,7 @@ fn the_choreographer_trains_every_episode_in_order_and_only_the_arbiter_changes(
         assert_eq!(l.worker, (l.episode - 31) % 2);
         assert!(l.decisions > 0, "episode {} made no decision", l.episode);
         assert!((0.0..=1.0).contains(&l.admissible_share));
+        assert!((0.0..=1.0).contains(&l.greedy_share));
         assert!(
             l.loss.is_finite() && l.loss != 0.0,
             "episode {}: loss {}",

@@ -23,6 +23,10 @@ pub struct ChoreoLog {
     pub decisions: usize,
     /// Share of decisions that picked the behaviour whose precondition held.
     pub admissible_share: f64,
+    /// Share of decisions whose sampled behaviour was the most likely one (see
+    /// `Trajectory::greedy`; records written before it existed read as 0).
+    #[serde(default)]
+    pub greedy_share: f64,
 }
 
 /// The choreographer's non-tensor state at a checkpoint (see [`crate::resume`]).

@@ -22,6 +22,10 @@ pub(super) struct Trajectory {
     pub persistence: f64,
     /// Decisions that picked a behaviour whose precondition held.
     pub admissible: usize,
+    /// Decisions whose sampled behaviour was also the most likely one: what the deployed
+    /// (greedy) arbiter would have chosen. A policy that succeeds sampled with a low share
+    /// is blending behaviours, and its greedy version is another controller.
+    pub greedy: usize,
     pub inputs: Vec<Input>,
     pub choices: Vec<usize>,
     /// Whether each choice could have come from persistence (it repeats the previous one).
@@ -95,6 +99,12 @@ impl Choreographer<'_> {
             _ => sample_categorical(&probs, self.rng)?,
         };
         self.traj.repeats.push(previous == Some(choice));
+        let most_likely = probs
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, _)| i);
+        self.traj.greedy += usize::from(most_likely == Some(choice));
         let behaviour =
             Behaviour::from_index(choice).ok_or(TrainError::Invariant("bad behaviour index"))?;
         let (admissible, penalty) =
@@ -177,6 +187,7 @@ pub(super) fn rollout(
         traj: Trajectory {
             persistence,
             admissible: 0,
+            greedy: 0,
             inputs: Vec::new(),
             choices: Vec::new(),
             repeats: Vec::new(),

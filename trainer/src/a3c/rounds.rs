@@ -204,6 +204,7 @@ impl Rounds<'_> {
             loss,
             decisions: traj.choices.len(),
             admissible_share: traj.admissible as f64 / traj.choices.len().max(1) as f64,
+            greedy_share: traj.greedy as f64 / traj.choices.len().max(1) as f64,
         });
     }
 

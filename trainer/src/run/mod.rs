@@ -299,6 +299,14 @@ fn point_latest_at(out: &std::path::Path) -> Result<()> {
         _ => PathBuf::from("."),
     };
     let link = parent.join("latest");
+    let is_link = std::fs::symlink_metadata(&link).map(|m| m.file_type().is_symlink());
+    if matches!(is_link, Ok(false)) {
+        eprintln!(
+            "warning: {} is a directory (an earlier layout's run), not a link; left as it is",
+            link.display()
+        );
+        return Ok(());
+    }
     let temp = parent.join(format!(".latest.{}", std::process::id()));
     let _ = std::fs::remove_file(&temp);
     std::os::unix::fs::symlink(name, &temp).map_err(TrainError::io(&temp))?;
@@ -335,6 +343,40 @@ fn report_heads(config: &RunConfig, bc: &BcTrainer, composed: &crate::evaluate::
             100.0 * composed.success_rate,
             composed.episodes,
             100.0 * threshold
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latest_follows_each_successful_run_and_never_replaces_a_directory() {
+        let root = tempfile::tempdir().expect("temp dir");
+        let link = root.path().join("latest");
+        for name in ["first", "second"] {
+            let run = root.path().join(name);
+            std::fs::create_dir(&run).expect("run dir");
+            point_latest_at(&run).expect("link");
+            assert_eq!(
+                std::fs::read_link(&link).expect("a link"),
+                PathBuf::from(name)
+            );
+        }
+        // A run directory named `latest` is not linked to itself.
+        let nested = root.path().join("nested");
+        std::fs::create_dir_all(nested.join("latest")).expect("dirs");
+        point_latest_at(&nested.join("latest")).expect("nothing to do");
+        assert!(nested.join("latest").is_dir());
+        // An earlier layout's real `latest` directory is left alone.
+        std::fs::create_dir(nested.join("run")).expect("run dir");
+        point_latest_at(&nested.join("run")).expect("warns only");
+        assert!(
+            !std::fs::symlink_metadata(nested.join("latest"))
+                .expect("still there")
+                .file_type()
+                .is_symlink()
         );
     }
 }

@@ -230,6 +230,8 @@ struct MetricsRow {
     eval_success: String,
     /// Choreographer only: share of admissible choices.
     admissible_share: String,
+    /// Choreographer only: share of sampled choices that were the most likely one.
+    greedy_share: String,
 }
 
 /// metrics.csv and the success plot, filled stage by stage.
@@ -260,6 +262,7 @@ impl Metrics {
             loss: format!("{:.6}", l.loss),
             eval_success: eval_cell(&evaluations, l.episode),
             admissible_share: String::new(),
+            greedy_share: String::new(),
         }));
         let stages = config.strategy.stages().iter().map(|h| h.name());
         for stage in stages.chain([crate::bc::PIPELINE]) {
@@ -288,6 +291,7 @@ impl Metrics {
             loss: format!("{:.6}", l.loss),
             eval_success: eval_cell(&choreo.evaluations, l.episode),
             admissible_share: format!("{:.3}", l.admissible_share),
+            greedy_share: format!("{:.3}", l.greedy_share),
         }));
         self.series.push(Series {
             name: "choreographer (rolling)".into(),

@@ -71,6 +71,9 @@ pub struct SweepConfig {
     pub exe: PathBuf,
     /// Go on with a sweep directory started with other options or at another commit.
     pub allow_mixed: bool,
+    /// The first this many seeds that shipped are trained once more with `--threads 1`
+    /// (into `thread-check/`), and their blobs compared byte for byte with the sweep's.
+    pub thread_check: usize,
 }
 
 /// What a sweep directory was started with (`sweep.json`).
@@ -296,12 +299,63 @@ pub fn sweep(config: &SweepConfig) -> Result<Vec<Row>, SweepError> {
             });
         }
     });
-    let rows = rows.into_inner().unwrap_or_default();
+    let mut rows = rows.into_inner().unwrap_or_default();
     if let Some(e) = report_error.into_inner().ok().flatten() {
         return Err(e);
     }
+    let shipped: Vec<usize> = (0..rows.len())
+        .filter(|&i| rows[i].f32_success.is_some())
+        .take(config.thread_check)
+        .collect();
+    for i in shipped {
+        let seed = rows[i].seed;
+        match thread_check(config, seed) {
+            Ok(identical) => rows[i].threads_identical = Some(identical),
+            Err(e) => rows[i] = rows[i].clone().failed(&e),
+        }
+        write_reports(&config.out, &rows)?;
+    }
     write_reports(&config.out, &rows)?;
     Ok(rows)
+}
+
+/// Trains `seed` once more with `--threads 1` into `thread-check/seed-N` (unless it is
+/// there already) and says whether both blobs equal the sweep's run byte for byte.
+fn thread_check(config: &SweepConfig, seed: u64) -> Result<bool, SeedError> {
+    let dir = config.out.join("thread-check").join(format!("seed-{seed}"));
+    let log = config
+        .out
+        .join("logs")
+        .join(format!("thread-check-{seed}.log"));
+    if !dir.join("summary.json").exists() {
+        let mut args: Vec<String> = vec![
+            "all".into(),
+            "--seed".into(),
+            seed.to_string(),
+            "--threads".into(),
+            "1".into(),
+            "--run-dir".into(),
+            dir.display().to_string(),
+        ];
+        args.extend(config.trainer_args.iter().cloned());
+        // A run that fails its verification still writes its blobs: compare them too.
+        let trained = run_child(&config.exe, &args, &log);
+        if !dir.join("summary.json").exists() {
+            trained?;
+        }
+    }
+    let sweep_dir = config.out.join(format!("seed-{seed}"));
+    let mut identical = true;
+    for blob in ["policy-f32.blob", "policy-int8.blob"] {
+        let read = |d: &Path| {
+            std::fs::read(d.join(blob)).map_err(|source| SeedError::Io {
+                path: d.join(blob),
+                source,
+            })
+        };
+        identical &= read(&sweep_dir)? == read(&dir)?;
+    }
+    Ok(identical)
 }
 
 /// Writes `sweep.json` for a new sweep directory, or checks that the one there was
@@ -631,6 +685,7 @@ mod tests {
             heads_episodes: 10,
             exe: PathBuf::from("unused"),
             allow_mixed: false,
+            thread_check: 0,
         };
         assert!(validate(&config(&["--reward", "sparse"])).is_ok());
         for reserved in ["--seed", "--threads=2", "--run-dir", "--resume"] {

@@ -69,6 +69,9 @@ pub struct Row {
     pub config_hash: String,
     /// The commit that trained the run.
     pub commit: String,
+    /// The same run with `--threads 1` wrote byte-identical blobs (seeds the sweep's
+    /// thread check ran on).
+    pub threads_identical: Option<bool>,
     pub error: String,
 }
 
@@ -103,6 +106,7 @@ impl Row {
             failed_stage: String::new(),
             config_hash: String::new(),
             commit: String::new(),
+            threads_identical: None,
             error: String::new(),
         }
     }
@@ -316,6 +320,20 @@ pub fn markdown(rows: &[Row]) -> String {
         judged.iter().filter(|inside| **inside).count(),
         judged.len()
     );
+    for r in rows.iter() {
+        if let Some(identical) = r.threads_identical {
+            let verdict = if identical {
+                "byte-identical blobs"
+            } else {
+                "DIFFERENT blobs"
+            };
+            let _ = writeln!(
+                md,
+                "- thread check: seed {} trained again with `--threads 1` gave {verdict}.",
+                r.seed
+            );
+        }
+    }
     for r in rows.iter().filter(|r| r.status == Status::Failed) {
         let _ = writeln!(
             md,
@@ -332,11 +350,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn knocked_figures_are_summarised_over_the_completed_seeds() {
+    fn knocked_figures_are_summarised_over_every_seed_that_ran() {
         let rows: Vec<Row> = [
             (1, 0.95, Status::Ok),
             (2, 0.97, Status::Ok),
             (3, 0.10, Status::Failed),
+            (4, 0.50, Status::Pending),
         ]
         .into_iter()
         .map(|(seed, knocked, status)| {
@@ -348,7 +367,7 @@ mod tests {
         .collect();
         let md = markdown(&rows);
         assert!(
-            md.contains("knocked after the lift (2 seeds): 95.0 % / 96.0 % / 97.0 %"),
+            md.contains("knocked after the lift (3 seeds): 10.0 % / 95.0 % / 97.0 %"),
             "{md}"
         );
     }
@@ -361,7 +380,19 @@ mod tests {
     }
 
     #[test]
-    fn failed_and_pending_rows_are_listed_but_not_summarised() {
+    fn quantiles_interpolate_between_order_statistics() {
+        let values: Vec<f64> = (0..=40).map(f64::from).rev().collect();
+        assert_eq!(quantile(&values, 0.05), Some(2.0));
+        assert_eq!(quantile(&values, 0.0), Some(0.0));
+        assert_eq!(quantile(&values, 1.0), Some(40.0));
+        // 21 values: the 5th percentile lies at position 1 of 0..=20.
+        let short: Vec<f64> = (0..=20).map(|x| f64::from(x) * 10.0).collect();
+        assert_eq!(quantile(&short, 0.05), Some(10.0));
+        assert_eq!(quantile(&[1.0, 2.0], 0.25), Some(1.25));
+    }
+
+    #[test]
+    fn pending_rows_are_listed_but_not_summarised_and_failed_ones_are() {
         let mut ok = Row::pending(1);
         ok.status = Status::Ok;
         ok.f32_success = Some(0.97);
@@ -376,9 +407,14 @@ mod tests {
             2
         );
         assert!(md.contains("| 3 | pending |"), "{md}");
-        assert!(md.contains("| **min** | | 600 | – | 97.0 % |"), "{md}");
+        // The failed seed's 10 % counts: a distribution without it would flatter.
+        assert!(md.contains("| **min** | | 600 | – | 10.0 % |"), "{md}");
+        assert!(md.contains("| **max** | | 600 | – | 97.0 % |"), "{md}");
         assert!(md.contains("seed 2 failed: boom"), "{md}");
-        assert!(md.contains("1 of 3 seeds complete"), "{md}");
+        assert!(
+            md.contains("2 of 3 seeds have run, 1 of them failed"),
+            "{md}"
+        );
         assert!(
             !md.contains("knocked"),
             "no knock line without knocked runs: {md}"

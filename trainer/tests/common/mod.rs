@@ -10,6 +10,7 @@ pub fn summary_without_times(dir: &Path) -> serde_json::Value {
     let map = json.as_object_mut().expect("an object");
     for key in [
         "wall_clock_s",
+        "train_wall_clock_s",
         "env_time_s",
         "train_env_time_s",
         "eval_wall_s",
