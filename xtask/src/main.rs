@@ -328,6 +328,20 @@ fn test(root: &Path) -> Result<(), String> {
             "precisions",
         ],
     )?;
+    // The C library without the f32 engine: f32 blobs refused by their own status code.
+    // (Its host C test, tests/c_host.rs, runs in `cargo test --workspace`: it builds the
+    // static library itself.)
+    cargo(
+        root,
+        &[
+            "test",
+            "-p",
+            "policy-core-ffi",
+            "--no-default-features",
+            "--test",
+            "precisions",
+        ],
+    )?;
     // Builds that fail if policy-core's guarantees break: no reachable panic on the step
     // path (no-panic, needs fat LTO), none in a whole no_std firmware image, and the
     // footprint budgets (the bench exits non-zero when one is exceeded).
@@ -362,7 +376,31 @@ fn test(root: &Path) -> Result<(), String> {
         ],
     )?;
     footprint(root)?;
-    embedded::test(root)
+    embedded::test(root)?;
+    ffi_cortex_m(root)
+}
+
+/// The C library for Cortex-M (`thumbv7em-none-eabihf`, int8-only too, and
+/// `thumbv6m-none-eabi`), linked whole with no panic path left
+/// (`policy-core-ffi/tests/thumb.rs`), with the toolchain of the board images; skipped
+/// with a warning where [`embedded::test`] skips it too.
+fn ffi_cortex_m(root: &Path) -> Result<(), String> {
+    if let Err(e) = embedded::setup(root) {
+        eprintln!("xtask: warning: skipping the Cortex-M build of policy-core-ffi: {e}");
+        return Ok(());
+    }
+    cargo(
+        root,
+        &[
+            "test",
+            "-p",
+            "policy-core-ffi",
+            "--test",
+            "thumb",
+            "--",
+            "--ignored",
+        ],
+    )
 }
 
 /// policy-core's footprint bench: measures state, stack and blob sizes, and exits
