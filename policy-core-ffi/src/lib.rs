@@ -35,7 +35,7 @@
 
 // The host staticlib needs a panic handler too (policy-core and its dependencies are all
 // `no_std`): std's, unless the `panic-handler` feature provides one for bare metal.
-#[cfg(not(feature = "panic-handler"))]
+#[cfg(all(not(feature = "panic-handler"), not(target_os = "none")))]
 extern crate std;
 
 #[cfg(all(target_os = "none", not(feature = "panic-handler")))]

@@ -7,6 +7,9 @@
 //! library, not even `memcpy`), and the image must hold no panic machinery at all, so no
 //! call from C can reach a panic, `subsume_policy_init` (the blob parser) included.
 //!
+//! Variants: the workspace release profile, int8 only, and int8 only in the size-first
+//! profile the README recommends (`SIZE_FIRST`).
+//!
 //! Ignored by default (each target is a `-Zbuild-std` build of a minute or two);
 //! `cargo xtask test` runs it where the toolchain is installed:
 //! `cargo test -p policy-core-ffi --test thumb -- --ignored`
@@ -33,9 +36,43 @@ fn target_dir() -> PathBuf {
         .join("policy-core-ffi")
 }
 
-/// `libsubsume_policy.a` for `triple`, release, with the panic handler; without the f32
-/// engine when `int8_only`. Copied beside the target directory under its own name.
-fn build(triple: &str, int8_only: bool) -> PathBuf {
+/// The size-first profile the README recommends: `opt-level = "s"`, LTO, one codegen
+/// unit, but policy-core at 2 (at "s" the postcard f32 read that policy-core's header
+/// decoding instantiates keeps a slice-length check, a panic path; the board crate meets
+/// the same in `firmware`, `firmware/boards/mps2/Cargo.toml`).
+const SIZE_FIRST: [&str; 8] = [
+    "--config",
+    "profile.release.opt-level=\"s\"",
+    "--config",
+    "profile.release.lto=true",
+    "--config",
+    "profile.release.codegen-units=1",
+    "--config",
+    "profile.release.package.policy-core.opt-level=2",
+];
+
+/// What to build: the workspace release profile with every feature, or int8 only
+/// (`--no-default-features`), or int8 only in the size-first profile.
+#[derive(Clone, Copy, PartialEq)]
+enum Variant {
+    Default,
+    Int8,
+    Int8SizeFirst,
+}
+
+impl Variant {
+    fn tag(self) -> &'static str {
+        match self {
+            Variant::Default => "",
+            Variant::Int8 => "-int8",
+            Variant::Int8SizeFirst => "-int8-size-first",
+        }
+    }
+}
+
+/// `libsubsume_policy.a` for `triple`, release, with the panic handler, as `variant`
+/// says. Copied beside the target directory under its own name.
+fn build(triple: &str, variant: Variant) -> PathBuf {
     assert!(
         Path::new(SYSTEM_RUSTC).is_file() && Path::new(SYSTEM_CARGO).is_file(),
         "the Cortex-M toolchain is missing: cargo xtask setup --embedded (as root)"
@@ -51,8 +88,11 @@ fn build(triple: &str, int8_only: bool) -> PathBuf {
         "policy-core-ffi",
     ])
     .args(["--lib", "--target", triple, "-Zbuild-std=core"]);
-    if int8_only {
+    if variant != Variant::Default {
         cmd.args(["--no-default-features"]);
+    }
+    if variant == Variant::Int8SizeFirst {
+        cmd.args(SIZE_FIRST);
     }
     let status = cmd
         .args(["--features", "panic-handler"])
@@ -69,10 +109,7 @@ fn build(triple: &str, int8_only: bool) -> PathBuf {
     assert!(status.success(), "{triple} build failed: {status}");
     let lib = dir.join(triple).join("release").join("libsubsume_policy.a");
     // Keep each variant's archive: the next build overwrites the uplifted one.
-    let kept = dir.join(format!(
-        "libsubsume_policy-{triple}{}.a",
-        if int8_only { "-int8" } else { "" }
-    ));
+    let kept = dir.join(format!("libsubsume_policy-{triple}{}.a", variant.tag()));
     std::fs::copy(&lib, &kept).unwrap();
     kept
 }
@@ -107,8 +144,8 @@ fn link_whole(lib: &Path) -> String {
     String::from_utf8(nm.stdout).unwrap()
 }
 
-fn check(triple: &str, int8_only: bool) {
-    let lib = build(triple, int8_only);
+fn check(triple: &str, variant: Variant) {
+    let lib = build(triple, variant);
     let symbols = link_whole(&lib);
     for e in EXPORTS {
         assert!(
@@ -128,7 +165,7 @@ fn check(triple: &str, int8_only: bool) {
         "{triple}: a panic path is reachable from the C interface:\n{}",
         panicky.join("\n")
     );
-    if int8_only {
+    if variant != Variant::Default {
         assert!(
             !symbols.contains("F32K"),
             "{triple}: the int8-only library links the f32 engine"
@@ -136,16 +173,14 @@ fn check(triple: &str, int8_only: bool) {
     } else {
         assert!(symbols.contains("F32K"), "{triple}: no f32 engine");
     }
-    println!(
-        "{triple}{}: linked, no panic path",
-        if int8_only { " int8-only" } else { "" }
-    );
+    println!("{triple}{}: linked, no panic path", variant.tag());
 }
 
 #[test]
 #[ignore = "needs the Debian Cortex-M toolchain; run by cargo xtask test"]
 fn staticlib_links_for_cortex_m_without_a_panic_path() {
-    check("thumbv7em-none-eabihf", false);
-    check("thumbv7em-none-eabihf", true);
-    check("thumbv6m-none-eabi", false);
+    check("thumbv7em-none-eabihf", Variant::Default);
+    check("thumbv7em-none-eabihf", Variant::Int8);
+    check("thumbv7em-none-eabihf", Variant::Int8SizeFirst);
+    check("thumbv6m-none-eabi", Variant::Default);
 }
