@@ -1,0 +1,55 @@
+//! Python exceptions of the crates' typed errors. Messages are the errors' `Display`.
+
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use sim_harness::SimError;
+use sim_harness::render::RenderError;
+
+create_exception!(
+    subsume,
+    BlobError,
+    PyValueError,
+    "policy-core refused a blob (truncated, corrupted, wrong version, ...); the message \
+     names the problem."
+);
+create_exception!(
+    subsume,
+    SimulationError,
+    PyRuntimeError,
+    "The simulator failed (the Fetch model is missing, MuJoCo refused it, or the episode is \
+     over and needs a reset)."
+);
+create_exception!(
+    subsume,
+    RenderUnavailableError,
+    PyRuntimeError,
+    "Offscreen rendering (MuJoCo over EGL) cannot be used on this machine."
+);
+
+/// A simulator error as a Python exception: bad arguments are `ValueError`s, the rest
+/// [`SimulationError`]s.
+pub fn sim(e: SimError) -> PyErr {
+    match e {
+        SimError::UnknownTask(_)
+        | SimError::UnknownObject(_)
+        | SimError::ActionLength { .. }
+        | SimError::NonFiniteAction { .. }
+        | SimError::Scenario(_) => PyValueError::new_err(e.to_string()),
+        _ => SimulationError::new_err(e.to_string()),
+    }
+}
+
+/// A renderer error as a Python exception.
+pub fn render(e: RenderError) -> PyErr {
+    match e {
+        RenderError::Unavailable(_) => RenderUnavailableError::new_err(e.to_string()),
+        RenderError::Invalid(_) => PyValueError::new_err(e.to_string()),
+        _ => PyRuntimeError::new_err(e.to_string()),
+    }
+}
+
+/// A blob refused by policy-core.
+pub fn blob(e: policy_core::BlobError) -> PyErr {
+    BlobError::new_err(e.to_string())
+}
