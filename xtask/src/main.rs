@@ -4,6 +4,7 @@
 
 mod embedded;
 mod embedded_report;
+mod python;
 mod render;
 mod setup;
 
@@ -42,6 +43,9 @@ enum Task {
     Test,
     /// Set up, then run the simulator benchmark.
     Bench,
+    /// Set up, then `cargo xtask test`'s Python part alone: a virtualenv in
+    /// target/python-venv, the package built with maturin, pytest on python/tests.
+    Python,
 }
 
 fn main() -> ExitCode {
@@ -60,6 +64,7 @@ fn main() -> ExitCode {
         Task::Demo => setup::run(&root).and_then(|_| demo(&root)),
         Task::Test => setup::run(&root).and_then(|_| test(&root)),
         Task::Bench => setup::run(&root).and_then(|_| bench(&root)),
+        Task::Python => setup::run(&root).and_then(|_| python::test(&root)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -362,7 +367,9 @@ fn test(root: &Path) -> Result<(), String> {
         ],
     )?;
     footprint(root)?;
-    embedded::test(root)
+    embedded::test(root)?;
+    // The Python package, after every cargo test.
+    python::test(root)
 }
 
 /// policy-core's footprint bench: measures state, stack and blob sizes, and exits
