@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayMethods};
-use policy_core::{ACTION_DIM, Head, OBS_DIM, PolicyState, StepError};
+use policy_core::{ACTION_DIM, Behaviour, Head, OBS_DIM, PolicyState, StepError};
 use pyo3::exceptions::{
     PyFileNotFoundError, PyOSError, PyPermissionError, PyRuntimeError, PyValueError,
 };
@@ -162,10 +162,25 @@ impl Policy {
             .collect()
     }
 
-    /// The behaviour chosen at the last step (or the one a behaviours-only model runs).
+    /// The behaviour chosen at the last step (deployed models), or the one a
+    /// behaviours-only model runs at the next step: set it to sequence the heads yourself.
     #[getter]
     fn behaviour(&self) -> &'static str {
         self.state.behaviour.name()
+    }
+
+    #[setter]
+    fn set_behaviour(&mut self, name: &str) -> PyResult<()> {
+        let behaviour = Behaviour::ALL
+            .into_iter()
+            .find(|b| b.name() == name)
+            .ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "unknown behaviour `{name}` (expected approach, grasp or retract)"
+                ))
+            })?;
+        self.state.behaviour = behaviour;
+        Ok(())
     }
 
     /// Back to the initial recurrent state, at the start of an episode.

@@ -163,3 +163,17 @@ def test_unreadable_sources_raise_os_and_type_errors(tmp_path):
     junk.write_bytes(b"\x00" * 64)
     with pytest.raises(subsume.BlobError, match="bad magic"):
         subsume.Policy.from_blob(junk)
+
+
+def test_a_behaviours_only_model_runs_the_behaviour_it_is_given(reference):
+    x = episode_inputs(1)[:4]
+    policy = subsume.Policy.from_blob(blob("behaviours-int8.blob"))
+    assert policy.kind == "behaviours" and policy.behaviour == "approach"
+    for name in ["grasp", "retract", "approach"]:
+        policy.behaviour = name
+        step = policy.step(x[0])
+        assert step.behaviour == name
+        assert bits32(step.action) == bits32(policy.head_action(name, x[0]))
+        assert step.probabilities.tolist() == [float(b == name) for b in ["approach", "grasp", "retract"]]
+    with pytest.raises(ValueError, match="unknown behaviour `lift`"):
+        policy.behaviour = "lift"
