@@ -14,8 +14,10 @@
 //!   `Policy::from_blob` and `Policy::step` on each input, the state reset before the
 //!   inputs whose index is listed; a refused step is reported with its error.
 //! - `{"mode":"closed_loop","task":T,"object":O,"seed":S,"blob":PATH}`: one episode of
-//!   the blob driving the environment through sim-harness's `PolicyController` (the
-//!   arbiter sequencing, as evaluations run it).
+//!   the blob driving the environment in sim-harness's own episode loop
+//!   (`rollout::drive_episode`, as evaluations run it) through its `PolicyController`
+//!   (arbiter sequencing): each step's policy input, action, behaviour and observation,
+//!   and the episode's result.
 //!
 //! Run: `cargo run -p subsume-py --example reference < request.json`.
 
@@ -24,8 +26,9 @@ use std::process::ExitCode;
 
 use policy_core::{OBS_DIM, Policy, PolicyState};
 use serde_json::{Value, json};
-use sim_harness::rollout::{PolicyController, Sequencing};
-use sim_harness::{FetchEnv, Observation, RewardKind, Task};
+use sim_harness::layout::POLICY_INPUT_LEN;
+use sim_harness::rollout::{Agent, PolicyController, Sequencing, drive_episode};
+use sim_harness::{FetchEnv, Observation, RewardKind, SimError, Step, Task};
 
 fn bits64(v: &[f64]) -> Value {
     json!(v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>())
@@ -132,29 +135,53 @@ fn policy(req: &Value) -> Result<Value, String> {
     }))
 }
 
+/// A [`PolicyController`] as an [`Agent`] of sim-harness's episode loop that records what
+/// it was given, what it chose and every step.
+struct Recording<'a> {
+    controller: PolicyController<'a>,
+    steps: Vec<Value>,
+}
+
+impl Agent for Recording<'_> {
+    type Error = SimError;
+
+    fn act(&mut self, input: &[f32; POLICY_INPUT_LEN]) -> Result<[f32; 5], SimError> {
+        let out = self.controller.step(input);
+        self.steps.push(json!({
+            "input": bits32(input),
+            "policy_action": bits32(&out.action),
+            "behaviour": out.behaviour.map(|b| b.name()),
+        }));
+        Ok(out.action)
+    }
+
+    fn observe(&mut self, _input: &[f32; POLICY_INPUT_LEN], step: &Step) -> Result<(), SimError> {
+        if let Some(line) = self.steps.last_mut() {
+            line["observation"] = obs_json(&step.observation);
+            line["reward"] = json!(step.reward.to_bits());
+            line["is_success"] = json!(step.is_success);
+        }
+        Ok(())
+    }
+}
+
+/// One episode of `drive_episode`, the loop evaluations run, with the blob's arbiter.
 fn closed_loop(req: &Value) -> Result<Value, String> {
     let mut env = env_of(req)?;
     let bytes = read_blob(req)?;
     let policy = Policy::from_blob(&bytes).map_err(|e| e.to_string())?;
-    let mut controller = PolicyController::new(policy, Sequencing::Arbiter);
-    let mut obs = env.reset_seeded(seed_of(req)?);
-    let mut steps = vec![obs_json(&obs)];
-    loop {
-        let out = controller.step(&obs.policy_input());
-        let action = env.task().from_policy_action(&out.action.map(f64::from));
-        let step = env.step(&action).map_err(|e| e.to_string())?;
-        let mut line = obs_json(&step.observation);
-        line["policy_action"] = bits32(&out.action);
-        line["behaviour"] = json!(out.behaviour.map(|b| b.name()));
-        line["reward"] = json!(step.reward.to_bits());
-        line["is_success"] = json!(step.is_success);
-        steps.push(line);
-        obs = step.observation;
-        if step.truncated {
-            break;
-        }
-    }
-    Ok(json!({ "steps": steps, "refused_steps": controller.refused_steps }))
+    let mut agent = Recording {
+        controller: PolicyController::new(policy, Sequencing::Arbiter),
+        steps: Vec::new(),
+    };
+    let result = drive_episode(&mut env, &mut agent, seed_of(req)?).map_err(|e| e.to_string())?;
+    Ok(json!({
+        "steps": agent.steps,
+        "refused_steps": agent.controller.refused_steps,
+        "success": result.success,
+        "first_success_step": result.first_success_step,
+        "episode_steps": result.steps,
+    }))
 }
 
 fn main() -> ExitCode {

@@ -163,3 +163,22 @@ def test_policy_input_is_observation_then_goal_in_float32():
     assert subsume.policy_input(obs).tolist() == env.unwrapped.policy_input().tolist()
     assert subsume.task_action("gym-v4", [0.1, 0.2, 0.3, 0.4, 0.5]).tolist() == [0.1, 0.2, 0.3, 0.5]
     assert subsume.task_action("rotated", [0.1, 0.2, 0.3, 0.4, 0.5]).tolist() == [0.1, 0.2, 0.3, 0.4, 0.5]
+
+
+def test_missing_fetch_model_is_a_simulation_error_not_a_crash(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import subsume\n"
+        "try:\n"
+        "    subsume.FetchPickAndPlaceEnv()\n"
+        "except subsume.SimulationError as e:\n"
+        "    print('REFUSED', e)\n"
+    )
+    env = dict(os.environ, SUBSUME_ASSETS_DIR=str(tmp_path / "nowhere"))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("REFUSED the Fetch model was not found in"), done.stdout
+    assert "nowhere" in done.stdout

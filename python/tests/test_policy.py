@@ -70,28 +70,32 @@ def test_from_bytes_equals_from_path_and_int8_differs_from_f32():
     assert 0 < diff < 0.5, "int8 is close to, not equal to, f32"
 
 
-def test_closed_loop_episode_equals_the_rust_policy_controller(reference):
-    seed = 21
-    ref = reference(
-        {"mode": "closed_loop", "task": "rotated", "object": "cube", "seed": seed, "blob": str(blob("deployed-int8.blob"))}
-    )
-    assert ref["refused_steps"] == 0
-    env = gymnasium.make("subsume/FetchPickAndPlaceRotated-v0")
+@pytest.mark.parametrize("env_id, seed", [("subsume/FetchPickAndPlaceRotated-v0", 21), ("subsume/FetchPickAndPlace-v0", 4)])
+def test_closed_loop_episode_equals_the_rust_evaluation_loop(env_id, seed, reference):
+    spec = subsume.ENV_IDS[env_id]
+    ref = reference({"mode": "closed_loop", **spec, "seed": seed, "blob": str(blob("deployed-int8.blob"))})
+    assert ref["refused_steps"] == 0 and ref["episode_steps"] == 50
+    env = gymnasium.make(env_id)
     policy = subsume.Policy.from_blob(blob("deployed-int8.blob"))
     obs, _ = env.reset(seed=seed)
     policy.reset()
-    assert bits64(obs["observation"]) == ref["steps"][0]["observation"]
-    truncated, t = False, 0
+    truncated, t, first_success = False, 0, None
     while not truncated:
-        step = policy.step(subsume.policy_input(obs))
-        obs, reward, _, truncated, _ = env.step(subsume.task_action("rotated", step.action))
-        t += 1
         line = ref["steps"][t]
+        x = subsume.policy_input(obs)
+        assert bits32(x) == line["input"], f"step {t}: policy input"
+        step = policy.step(x)
         assert bits32(step.action) == line["policy_action"], f"step {t}"
         assert step.behaviour == line["behaviour"]
-        assert bits64(obs["observation"]) == line["observation"], f"step {t}"
+        obs, reward, _, truncated, info = env.step(subsume.task_action(spec["task"], step.action))
+        t += 1
+        assert bits64(obs["observation"]) == line["observation"]["observation"], f"step {t}"
         assert bits64(reward) == [line["reward"]]
-    assert t == len(ref["steps"]) - 1 == 50
+        if info["is_success"] and first_success is None:
+            first_success = t
+    assert t == len(ref["steps"]) == 50
+    assert bool(info["is_success"]) == ref["success"]
+    assert first_success == ref["first_success_step"]
 
 
 def test_non_finite_observation_raises_value_error_and_keeps_the_state():
