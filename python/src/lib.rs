@@ -11,6 +11,7 @@
 mod env;
 mod errors;
 mod policy;
+mod seeds;
 
 use pyo3::prelude::*;
 
@@ -25,6 +26,10 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(env::compute_reward, m)?)?;
     m.add_function(wrap_pyfunction!(env::policy_input, m)?)?;
     m.add_function(wrap_pyfunction!(env::task_action, m)?)?;
+    m.add_function(wrap_pyfunction!(seeds::episode_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(seeds::train_episode_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(seeds::eval_episode_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(seeds::harness_episode_seeds, m)?)?;
     m.add("BlobError", py.get_type::<errors::BlobError>())?;
     m.add("SimulationError", py.get_type::<errors::SimulationError>())?;
     m.add(

@@ -20,6 +20,7 @@ from subsume._native import (
     RenderUnavailableError,
     SimulationError,
 )
+from subsume import seeds
 from subsume.envs import ENV_IDS, FetchPickAndPlaceEnv, policy_input, register_envs, task_action
 from subsume.vector import VectorEnv
 
@@ -36,6 +37,7 @@ __all__ = [
     "VectorEnv",
     "policy_input",
     "register_envs",
+    "seeds",
     "task_action",
 ]
 

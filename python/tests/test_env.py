@@ -182,3 +182,18 @@ def test_missing_fetch_model_is_a_simulation_error_not_a_crash(tmp_path):
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("REFUSED the Fetch model was not found in"), done.stdout
     assert "nowhere" in done.stdout
+
+
+def test_episode_seeds_are_sim_harness_seeds():
+    # The values sim-harness's own test pins (seeds.rs): recorded runs depend on them.
+    assert subsume.seeds.episode_seed(1, 0) == 0x01D6_0447_FEA3_5413
+    assert subsume.seeds.episode_seed(1, 1) == 0x6078_BF18_0FF8_632F
+    assert subsume.seeds.episode_seed(7, 3) == 0xF175_5CBA_1933_645E
+    assert subsume.seeds.train_episode_seed(1, 0) == subsume.seeds.episode_seed(1, 0)
+    assert subsume.seeds.eval_episode_seed(1, 0) == subsume.seeds.episode_seed(1, 1)
+    long = subsume.seeds.harness_episode_seeds(9, 10)
+    assert len(set(long)) == 10 and subsume.seeds.harness_episode_seeds(9, 4) == long[:4]
+    env = gymnasium.make(IDS[0])
+    a, _ = env.reset(seed=subsume.seeds.eval_episode_seed(3, 5))
+    b, _ = env.reset(seed=subsume.seeds.eval_episode_seed(3, 5))
+    assert bits64(a["desired_goal"]) == bits64(b["desired_goal"])

@@ -59,3 +59,31 @@ def test_seed_lists_and_shape_errors():
         venv.reset(seed=[1, 2, 3])
     rewards = venv.compute_reward(a["achieved_goal"], a["desired_goal"])
     assert rewards.shape == (2,)
+
+
+def test_a_vector_step_releases_the_gil():
+    import threading
+    import time
+
+    n = 128
+    venv = subsume.VectorEnv(n)
+    venv.reset(seed=0)
+    actions = np.zeros((n, 5))
+    t0 = time.perf_counter()
+    venv.step(actions)
+    duration = time.perf_counter() - t0
+    started, done = threading.Event(), threading.Event()
+
+    def step():
+        started.set()
+        venv.step(actions)
+        done.set()
+
+    worker = threading.Thread(target=step)
+    worker.start()
+    started.wait()
+    # Holding the GIL, the step would keep this thread from waking until it returned.
+    time.sleep(duration / 10)
+    ran_during_the_step = not done.is_set()
+    worker.join()
+    assert ran_during_the_step, f"this thread could not run during a {duration * 1e3:.0f} ms step"
