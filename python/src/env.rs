@@ -391,32 +391,38 @@ impl VectorEnv {
         }
         let per_thread = n.div_ceil(self.threads);
         let envs = &mut self.envs;
-        let outcomes: Result<Vec<Outcome>, SimError> = py.detach(|| {
-            let run = |envs: &mut [FetchEnv], actions: &[f64], resets: &[bool]| {
+        let outcomes: Result<Vec<Outcome>, (usize, SimError)> = py.detach(|| {
+            // Member `first + k` of the vector is `envs[k]`; an error names its member.
+            let run = |first: usize, envs: &mut [FetchEnv], actions: &[f64], resets: &[bool]| {
                 envs.iter_mut()
                     .zip(actions.chunks(width))
                     .zip(resets)
-                    .map(|((env, a), &r)| advance(env, a, r))
-                    .collect::<Result<Vec<_>, SimError>>()
+                    .enumerate()
+                    .map(|(k, ((env, a), &r))| advance(env, a, r).map_err(|e| (first + k, e)))
+                    .collect::<Result<Vec<_>, (usize, SimError)>>()
             };
             if per_thread >= n {
-                return run(envs, &flat, &resets);
+                return run(0, envs, &flat, &resets);
             }
             std::thread::scope(|s| {
                 let handles: Vec<_> = envs
                     .chunks_mut(per_thread)
                     .zip(flat.chunks(per_thread * width))
                     .zip(resets.chunks(per_thread))
-                    .map(|((e, a), r)| s.spawn(move || run(e, a, r)))
+                    .enumerate()
+                    .map(|(c, ((e, a), r))| s.spawn(move || run(c * per_thread, e, a, r)))
                     .collect();
                 let mut all = Vec::with_capacity(n);
-                for h in handles {
-                    all.extend(h.join().map_err(|_| SimError::WorkerPanicked)??);
+                for (c, h) in handles.into_iter().enumerate() {
+                    let joined = h
+                        .join()
+                        .map_err(|_| (c * per_thread, SimError::WorkerPanicked));
+                    all.extend(joined??);
                 }
                 Ok(all)
             })
         });
-        let outcomes = outcomes.map_err(errors::sim)?;
+        let outcomes = outcomes.map_err(|(i, e)| errors::sim_at(i, e))?;
         let (o, a, d) = stack(
             py,
             &outcomes.iter().map(|x| &x.observation).collect::<Vec<_>>(),

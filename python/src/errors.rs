@@ -30,13 +30,23 @@ create_exception!(
 /// A simulator error as a Python exception: bad arguments are `ValueError`s, the rest
 /// [`SimulationError`]s.
 pub fn sim(e: SimError) -> PyErr {
+    sim_with(e, String::new())
+}
+
+/// [`sim`] for member `index` of a vector environment, which the message names.
+pub fn sim_at(index: usize, e: SimError) -> PyErr {
+    sim_with(e, format!("environment {index}: "))
+}
+
+fn sim_with(e: SimError, prefix: String) -> PyErr {
+    let message = format!("{prefix}{e}");
     match e {
         SimError::UnknownTask(_)
         | SimError::UnknownObject(_)
         | SimError::ActionLength { .. }
         | SimError::NonFiniteAction { .. }
-        | SimError::Scenario(_) => PyValueError::new_err(e.to_string()),
-        _ => SimulationError::new_err(e.to_string()),
+        | SimError::Scenario(_) => PyValueError::new_err(message),
+        _ => SimulationError::new_err(message),
     }
 }
 

@@ -75,6 +75,22 @@ def compute_reward(achieved_goal: Any, desired_goal: Any, reward_type: str = "sp
     return r if r.ndim else r[()]
 
 
+_SCENARIO_KEYS = {"object_xy", "goal", "object_yaw"}
+
+
+def _scenario(options: dict | None):
+    """``reset``'s options as ``Env.reset_to`` arguments, or ``None`` without a scenario."""
+    if not options:
+        return None
+    unknown = set(options) - _SCENARIO_KEYS
+    if unknown or not {"object_xy", "goal"} <= set(options):
+        raise ValueError(
+            f"reset options must be a scenario: object_xy and goal, optionally object_yaw "
+            f"(got {sorted(options)})"
+        )
+    return options["object_xy"], options["goal"], float(options.get("object_yaw", 0.0))
+
+
 class FetchPickAndPlaceEnv(gymnasium.Env):
     """sim-harness's Fetch pick-and-place environment with gymnasium's goal-env API.
 
@@ -112,17 +128,16 @@ class FetchPickAndPlaceEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if options and "object_xy" in options:
-            obs = self._env.reset_to(
-                options["object_xy"], options["goal"], float(options.get("object_yaw", 0.0))
-            )
-        elif seed is not None:
+        scenario = _scenario(options)
+        if seed is not None:
             obs = self._env.reset(int(seed))
         elif not self._seeded:
             obs = self._env.reset(int(self.np_random.integers(0, 2**63)))
-        else:
+        elif scenario is None:
             obs = self._env.reset()
         self._seeded = True
+        if scenario is not None:
+            obs = self._env.reset_to(*scenario)
         return _obs(*obs), {}
 
     def step(self, action):

@@ -135,6 +135,17 @@ def test_reset_to_a_scenario():
     assert obs["achieved_goal"][:2] == pytest.approx([1.30, 0.80], abs=1e-9)
     with pytest.raises(ValueError, match="off the table"):
         env.reset(options={"object_xy": [3.0, 0.8], "goal": [1.25, 0.7, 0.6]})
+    with pytest.raises(ValueError, match="must be a scenario"):
+        env.reset(options={"object_xy": [1.3, 0.8]})
+    with pytest.raises(ValueError, match="must be a scenario"):
+        env.reset(options={"object_xy": [1.3, 0.8], "goal": [1.25, 0.7, 0.6], "yaw": 1})
+    # A seed with a scenario seeds the stream the next unseeded reset continues.
+    env.reset(seed=8, options={"object_xy": [1.30, 0.80], "goal": [1.25, 0.70, 0.6]})
+    after, _ = env.reset()
+    other = gymnasium.make(IDS[0]).unwrapped
+    other.reset(seed=8)
+    expected, _ = other.reset()
+    assert bits64(after["observation"]) == bits64(expected["observation"])
 
 
 def test_bad_actions_and_stepping_a_finished_episode_raise():

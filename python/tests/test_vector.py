@@ -59,6 +59,8 @@ def test_seed_lists_and_shape_errors():
         venv.reset(seed=[1, 2, 3])
     rewards = venv.compute_reward(a["achieved_goal"], a["desired_goal"])
     assert rewards.shape == (2,)
+    with pytest.raises(ValueError, match="environment 1: action component 2 is not finite"):
+        venv.step(np.array([[0.0] * 4, [0.0, 0.0, np.inf, 0.0]]))
 
 
 def test_a_vector_step_releases_the_gil():
