@@ -161,15 +161,16 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
             }
         }
     };
-    let (kind, sequencing) = if config.strategy == Strategy::EndToEnd {
-        (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd))
+    let (kind, sequencing, behaviours_blob) = if config.strategy == Strategy::EndToEnd {
+        (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd), None)
     } else {
-        let composed = stages::export_behaviours(&bc, &eval, out)?;
-        report_heads(config, &bc, &composed);
-        evidence.behaviours = Some(composed);
+        let blob = stages::export_behaviours(&bc, &eval, out)?;
         if let Some(failure) = heads_failure(config, &bc) {
-            metrics.write(config, out)?;
             let times = (train_env_time_s, clock.wall_clock_s());
+            let composed = stages::evaluate_behaviours(&blob, &eval)?;
+            report_heads(config, &bc, &composed);
+            evidence.behaviours = Some(composed);
+            metrics.write(config, out)?;
             return finish(episodes, None, Some(failure), &evidence, times);
         }
         if config.choreographer {
@@ -178,13 +179,22 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
             train_env_time_s += choreo.env_time_s;
             evidence.choreographer = choreo.evidence;
             metrics.choreographer(&choreo);
-            (ModelKind::Deployed, Sequencing::Arbiter)
+            (ModelKind::Deployed, Sequencing::Arbiter, Some(blob))
         } else {
-            (ModelKind::Behaviours, Sequencing::Expert(expert))
+            (
+                ModelKind::Behaviours,
+                Sequencing::Expert(expert),
+                Some(blob),
+            )
         }
     };
     metrics.periodic_evaluations(&bc);
     let train_wall_clock_s = clock.wall_clock_s();
+    if let Some(blob) = behaviours_blob {
+        let composed = stages::evaluate_behaviours(&blob, &eval)?;
+        report_heads(config, &bc, &composed);
+        evidence.behaviours = Some(composed);
+    }
     let shipped = stages::ship(&bc, kind, sequencing, &eval, out)?;
     metrics.write(config, out)?;
     let failure =

@@ -100,18 +100,26 @@ pub fn behaviours(
     Ok(bc)
 }
 
-/// Saves the learnt behaviours (checkpoints/behaviours.*) and evaluates them sequenced by
-/// the expert's phase logic on the final evaluation's episodes (what the choreographer
-/// can at best ship).
+/// Saves the learnt behaviours (checkpoints/behaviours.*) and returns their f32 blob.
 ///
 /// # Errors
-/// A tensor, export, write or evaluation error.
-pub fn export_behaviours(bc: &BcTrainer, eval: &Evaluator, out: &Path) -> Result<EvalReport> {
+/// A tensor, export or write error.
+pub fn export_behaviours(bc: &BcTrainer, eval: &Evaluator, out: &Path) -> Result<Vec<u8>> {
     let (checkpoint, blob) = eval.blob(&bc.model, ModelKind::Behaviours, Precision::F32)?;
     let (weights, meta) = record::behaviours_files(out);
     checkpoint.save(&weights, &meta)?;
+    Ok(blob)
+}
+
+/// The behaviours' blob sequenced by the expert's phase logic on the final evaluation's
+/// episodes (what the choreographer can at best ship). A report, not evidence any stage
+/// acts on, so it runs with the final evaluation, after training.
+///
+/// # Errors
+/// An evaluation error.
+pub fn evaluate_behaviours(blob: &[u8], eval: &Evaluator) -> Result<EvalReport> {
     let episodes = eval.config.final_eval_episodes;
-    eval.run(&blob, Sequencing::Expert(eval.expert), episodes)
+    eval.run(blob, Sequencing::Expert(eval.expert), episodes)
 }
 
 /// The choreographer over `bc`'s behaviours (continuing `snapshot`'s, if it has one), with
