@@ -295,7 +295,7 @@ impl A3cConfig {
     /// The defaults for `reward`, in one place. Dense (the `Default`): short horizon
     /// (γ = 0.5, its rewards are immediate), per-episode advantage normalisation, a
     /// learning rate falling to a tenth over the budget (it cut the worst of ten seeds'
-    /// training episodes from 1,200 to 700, README "Seed sweeps"). Sparse:
+    /// training episodes from 1,200 to 700, docs/history.md "Seed sweeps"). Sparse:
     /// γ = 0.99 (the reward must reach back across the episode), no normalisation, a lower
     /// learning rate, a smaller entropy bonus (the deployed arbiter takes the most likely
     /// behaviour, so the sampled one must not stay undecided), persistent exploration early
