@@ -1,6 +1,6 @@
 //! Scenario files (initial conditions plus an action sequence) and their replay.
 //!
-//! Format (DESIGN.md): `{"object_xy":[x,y], "object_yaw":θ, "goal":[x,y,z],
+//! Format: `{"object_xy":[x,y], "object_yaw":θ, "goal":[x,y,z],
 //! "actions":[[...], ...]}`, `object_yaw` only for `rotated`. Replay writes JSON lines: line 0
 //! is the reset observation, then one line per step. Numbers are printed as the shortest
 //! decimal that reads back to the same f64.

@@ -1,5 +1,5 @@
 //! `trainer all`: behaviours → choreographer → export → final evaluation, into a run
-//! directory (DESIGN.md): config.json, metrics.csv, checkpoints/, plots/, the two blobs and
+//! directory: config.json, metrics.csv, checkpoints/, plots/, the two blobs and
 //! summary.json. Every file is written atomically.
 //!
 //! [`run_all`] is the run as its stages ([`stages`]); the run's record and clocks are in
