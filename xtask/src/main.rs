@@ -185,9 +185,20 @@ fn demo(root: &Path) -> Result<(), String> {
 
 /// Runs a built binary in the workspace root, failing on a non-zero exit.
 fn run(program: &Path, args: &[&str], root: &Path) -> Result<(), String> {
+    run_with_env(program, args, &[], root)
+}
+
+/// As [`run`], with extra environment variables.
+fn run_with_env(
+    program: &Path,
+    args: &[&str],
+    envs: &[(&str, &Path)],
+    root: &Path,
+) -> Result<(), String> {
     println!("xtask: {} {}", program.display(), args.join(" "));
     let status = Command::new(program)
         .args(args)
+        .envs(envs.iter().map(|(k, v)| (*k, v.as_os_str())))
         .current_dir(root)
         .status()
         .map_err(|e| format!("cannot run {}: {e}", program.display()))?;

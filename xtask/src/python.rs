@@ -7,7 +7,6 @@
 //! which is also exported here.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 /// The tools the tests run with, pinned (installed by name from the package index).
 const PINS: [&str; 4] = [
@@ -29,25 +28,6 @@ fn target_dir(root: &Path) -> PathBuf {
         .unwrap_or_else(|| root.join("target"))
 }
 
-fn run(program: &Path, args: &[&str], envs: &[(&str, &Path)], root: &Path) -> Result<(), String> {
-    println!("xtask: {} {}", program.display(), args.join(" "));
-    let status = Command::new(program)
-        .args(args)
-        .envs(envs.iter().map(|(k, v)| (*k, v.as_os_str())))
-        .current_dir(root)
-        .status()
-        .map_err(|e| format!("cannot run {}: {e}", program.display()))?;
-    if status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "`{} {}` failed with {status}",
-            program.display(),
-            args.join(" ")
-        ))
-    }
-}
-
 /// Creates `target/python-venv` (once), installs [`PINS`], builds the Rust reference and
 /// the extension, and runs `pytest python/tests`.
 pub fn test(root: &Path) -> Result<(), String> {
@@ -58,7 +38,7 @@ pub fn test(root: &Path) -> Result<(), String> {
     if !python.exists() {
         let base = base_python();
         let venv_arg = venv.to_string_lossy();
-        run(Path::new(&base), &["-m", "venv", &venv_arg], &[], root)?;
+        super::run_with_env(Path::new(&base), &["-m", "venv", &venv_arg], &[], root)?;
     }
     let mut pip = vec![
         "-m",
@@ -68,7 +48,7 @@ pub fn test(root: &Path) -> Result<(), String> {
         "--disable-pip-version-check",
     ];
     pip.extend(PINS);
-    run(&python, &pip, &[], root)?;
+    super::run_with_env(&python, &pip, &[], root)?;
 
     // One interpreter for every build of pyo3, so the reference and the extension share
     // their compiled dependencies.
@@ -95,7 +75,7 @@ pub fn test(root: &Path) -> Result<(), String> {
         ("PATH", path.as_path()),
         pyo3[0],
     ];
-    run(
+    super::run_with_env(
         &bin.join("maturin"),
         &["develop", "--quiet", "--manifest-path", "python/Cargo.toml"],
         &venv_env,
@@ -103,7 +83,7 @@ pub fn test(root: &Path) -> Result<(), String> {
     )?;
     let reference = target.join("debug").join("examples").join("reference");
     let assets = root.join(".deps").join("fetch-assets");
-    run(
+    super::run_with_env(
         &python,
         &["-m", "pytest", "-q", "python/tests"],
         &[
