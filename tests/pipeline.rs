@@ -26,7 +26,6 @@ fn tiny_run(dir: &std::path::Path, threads: usize, pipeline_budget: usize) -> Ru
             window: 5,
             pipeline_budget,
             pipeline_window: 1,
-            heads_evidence_episodes: 4,
             ..BcConfig::default()
         },
         a3c: A3cConfig {

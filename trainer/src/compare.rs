@@ -34,8 +34,8 @@ pub struct CompareRow {
 pub struct CompareConfig {
     pub task: Task,
     pub object: Object,
-    /// Seeds `1..=seeds`.
-    pub seeds: u64,
+    /// The seeds every strategy trains on.
+    pub seeds: crate::sweep::SeedRange,
     pub bc: BcConfig,
     /// Periodic evaluation every this many training episodes, on `eval_episodes` episodes.
     pub eval_every: usize,
@@ -45,7 +45,7 @@ pub struct CompareConfig {
     pub threads: usize,
 }
 
-/// Runs every strategy on seeds `1..=seeds` and writes compare.csv, compare.md and
+/// Runs every strategy on each of `seeds` and writes compare.csv, compare.md and
 /// plots/compare.svg under `out`.
 ///
 /// # Errors
@@ -71,7 +71,7 @@ pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
     );
     let mut rows = Vec::new();
     for strategy in Strategy::ALL {
-        for seed in 1..=seeds {
+        for seed in seeds.seeds() {
             let (kind, sequencing) = match strategy {
                 Strategy::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
                 _ => (ModelKind::Behaviours, Sequencing::Expert(expert)),

@@ -66,6 +66,9 @@ pub enum TrainError {
     /// A command-line value is not one the trainer knows.
     #[error("{0}")]
     Usage(String),
+    /// A configuration file, key or value the trainer cannot use.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
     /// A worker thread (a choreographer rollout, an evaluation) panicked or poisoned
     /// shared state.
     #[error("a worker thread panicked")]

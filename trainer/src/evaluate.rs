@@ -112,7 +112,7 @@ impl Evaluation<'_> {
     ) -> Result<Vec<EpisodeResult>> {
         let policy = Policy::from_blob(blob).map_err(|e| TrainError::Blob {
             what: "the evaluated policy".into(),
-            problem: format!("{e:?}"),
+            problem: e.to_string(),
         })?;
         let seeds: Vec<u64> = (0..self.episodes)
             .map(|i| eval_episode_seed(self.seed, self.offset + i))

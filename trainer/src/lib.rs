@@ -3,7 +3,9 @@
 
 pub mod a3c;
 pub mod bc;
+pub mod cli;
 pub mod compare;
+pub mod config;
 pub mod error;
 pub mod evaluate;
 pub mod expert;

@@ -15,6 +15,17 @@
 //! episodes, the `k`-th confirmation spending half of what the previous one left
 //! ([`StoppingRule::confirmation`]): the chance that any confirmation passes a policy
 //! below the threshold stays under 1 − `confidence`, however many are needed.
+//!
+//! One evaluation is itself **sequential** when a rule allows failures
+//! ([`StoppingRule::max_failures`]): it looks after the smallest number of episodes that
+//! can pass with no failure, then with one, … up to the allowed number, and stops at the
+//! first look that passes or as soon as the failures exceed the allowance. Every look
+//! uses one per-look confidence, the largest whose plan, computed exactly over all its
+//! looks ([`plan_error`]), passes a policy at the threshold at most 1 − `confidence` of
+//! the time. Allowing a few failures costs a clean policy a slightly longer first look
+//! (381 episodes instead of 299 for 99 % at 95 % with three allowed) and buys power: a
+//! policy that truly succeeds 99.8 % of the time passes one evaluation 92 % of the time
+//! instead of 55 %, so a good stage stops at its first evaluation instead of its third.
 
 /// Invalid inputs to the bound or the rule.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -159,8 +170,47 @@ pub fn min_episodes(
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StoppingRule {
     pub threshold: f64,
-    /// Confidence of one check (after any correction for repeated looks).
+    /// Confidence of one evaluation, all its looks together (after any correction for
+    /// repeated evaluations).
     pub confidence: f64,
+    /// The most failures a passing evaluation may have: it looks once for each number of
+    /// failures from 0 to this ([`StoppingRule::looks`]).
+    pub max_failures: usize,
+}
+
+/// The chance that a sequential evaluation with `looks` passes a policy whose true success
+/// rate is exactly `threshold`: it passes at look `k` (after `looks[k]` episodes) when it
+/// has seen at most `k` failures. Computed exactly over the failure counts; the pass
+/// probability only rises with the true rate, so this is the plan's largest error on any
+/// policy below the threshold.
+pub fn plan_error(threshold: f64, looks: &[usize]) -> f64 {
+    let most = looks.len();
+    let q = 1.0 - threshold;
+    // Probability of each failure count 0..most not yet passed (index `most`: given up).
+    let mut open = vec![0.0; most];
+    open[0] = 1.0;
+    let (mut passed, mut seen) = (0.0, 0usize);
+    for (k, &n) in looks.iter().enumerate() {
+        let m = n.saturating_sub(seen);
+        seen = seen.max(n);
+        // Binomial(m, q) probabilities of 0..most new failures, by recurrence.
+        let mut pmf = vec![0.0; most];
+        pmf[0] = threshold.powi(i32::try_from(m).unwrap_or(i32::MAX));
+        for j in 1..most {
+            let ratio = (m as f64 - (j - 1) as f64).max(0.0) / j as f64 * q / threshold;
+            pmf[j] = pmf[j - 1] * ratio;
+        }
+        let mut next = vec![0.0; most];
+        for (f, p) in open.iter().enumerate() {
+            for (j, pj) in pmf.iter().enumerate().take(most - f) {
+                next[f + j] += p * pj;
+            }
+        }
+        passed += next[..=k].iter().sum::<f64>();
+        next[..=k].iter_mut().for_each(|p| *p = 0.0);
+        open = next;
+    }
+    passed
 }
 
 /// A deterministic evaluation and its lower bound: what justified a stop, or what the
@@ -291,7 +341,65 @@ impl StoppingRule {
         Ok(StoppingRule {
             threshold,
             confidence,
+            max_failures: 0,
         })
+    }
+
+    /// A sequential rule: one evaluation may pass with up to `max_failures` failures,
+    /// looking once for each count ([`StoppingRule::looks`]).
+    ///
+    /// # Errors
+    /// As [`StoppingRule::new`].
+    pub fn sequential(
+        threshold: f64,
+        confidence: f64,
+        max_failures: usize,
+    ) -> Result<StoppingRule, StoppingError> {
+        Ok(StoppingRule {
+            max_failures,
+            ..StoppingRule::new(threshold, confidence)?
+        })
+    }
+
+    /// The confidence of each look: the largest (at most `confidence`) whose plan errs at
+    /// most 1 − `confidence` over all looks ([`plan_error`]). With no failure allowed
+    /// there is one look, at `confidence`.
+    ///
+    /// # Errors
+    /// [`StoppingError::Unreachable`] for a threshold too close to 1.
+    pub fn look_confidence(&self) -> Result<f64, StoppingError> {
+        let alpha = 1.0 - self.confidence;
+        let errs = |a: f64| -> Result<bool, StoppingError> {
+            Ok(plan_error(self.threshold, &self.looks_at(1.0 - a)?) > alpha)
+        };
+        if !errs(alpha)? {
+            return Ok(self.confidence);
+        }
+        // Bonferroni over the looks never errs more: bisect between it and `alpha`.
+        let (mut lo, mut hi) = (alpha / (self.max_failures + 1) as f64, alpha);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            match errs(mid)? {
+                true => hi = mid,
+                false => lo = mid,
+            }
+        }
+        Ok(1.0 - lo)
+    }
+
+    /// After how many episodes an evaluation looks: the smallest evaluation that passes
+    /// with 0, 1, … `max_failures` failures, at [`StoppingRule::look_confidence`].
+    ///
+    /// # Errors
+    /// As [`StoppingRule::look_confidence`].
+    pub fn looks(&self) -> Result<Vec<usize>, StoppingError> {
+        self.looks_at(self.look_confidence()?)
+    }
+
+    fn looks_at(&self, confidence: f64) -> Result<Vec<usize>, StoppingError> {
+        (0..=self.max_failures)
+            .map(|failures| min_episodes(self.threshold, failures, confidence))
+            .collect()
     }
 
     /// A rule to be checked up to `looks` times in one training run, with the overall
@@ -321,11 +429,11 @@ impl StoppingRule {
     pub fn confirmation(&self, k: usize) -> Result<StoppingRule, StoppingError> {
         let halvings = i32::try_from(k + 1).unwrap_or(i32::MAX);
         let alpha = (1.0 - self.confidence) * 0.5f64.powi(halvings);
-        StoppingRule::new(self.threshold, 1.0 - alpha)
+        StoppingRule::sequential(self.threshold, 1.0 - alpha, self.max_failures)
     }
 
-    /// Confirmation `k`'s episodes: the smallest evaluation that can pass it, and where it
-    /// starts when confirmations take consecutive blocks of episodes from `first`.
+    /// Confirmation `k`'s episodes: the most its evaluation can take (its last look), and
+    /// where it starts when confirmations take consecutive blocks of episodes from `first`.
     ///
     /// # Errors
     /// As [`StoppingRule::confirmation`], or a threshold too close to 1.
@@ -336,9 +444,9 @@ impl StoppingRule {
     ) -> Result<(usize, usize), StoppingError> {
         let mut offset = first;
         for j in 0..k {
-            offset += self.confirmation(j)?.min_episodes()?;
+            offset += self.confirmation(j)?.block_episodes()?;
         }
-        Ok((offset, self.confirmation(k)?.min_episodes()?))
+        Ok((offset, self.confirmation(k)?.block_episodes()?))
     }
 
     /// The smallest evaluation that can support the threshold (every episode a success).
@@ -346,24 +454,15 @@ impl StoppingRule {
     /// # Errors
     /// [`StoppingError::Unreachable`] for a threshold too close to 1.
     pub fn min_episodes(&self) -> Result<usize, StoppingError> {
-        min_episodes(self.threshold, 0, self.confidence)
+        Ok(self.looks()?[0])
     }
 
-    /// The most failures an evaluation of `episodes` may have and still stop the rule;
-    /// `None` when even a clean one is too small. An evaluation can give up as soon as
-    /// its failures pass this (the bound only falls with more failures).
+    /// The most episodes one evaluation under the rule can take: its last look.
     ///
     /// # Errors
     /// [`StoppingError::Unreachable`] for a threshold too close to 1.
-    pub fn allowed_failures(&self, episodes: usize) -> Result<Option<usize>, StoppingError> {
-        let mut allowed = None;
-        for failures in 0..=episodes {
-            if min_episodes(self.threshold, failures, self.confidence)? > episodes {
-                break;
-            }
-            allowed = Some(failures);
-        }
-        Ok(allowed)
+    pub fn block_episodes(&self) -> Result<usize, StoppingError> {
+        Ok(self.looks()?.last().copied().unwrap_or(0))
     }
 
     /// `successes` of `episodes` judged: the evidence (always) and whether it stops.
@@ -375,7 +474,8 @@ impl StoppingRule {
             Ok(evidence) => (evidence, true),
             Err(Refusal::Invalid(e)) => return Err(e),
             Err(_) => {
-                let lower_bound = clopper_pearson_lower(successes, episodes, self.confidence)?;
+                let confidence = self.look_confidence()?;
+                let lower_bound = clopper_pearson_lower(successes, episodes, confidence)?;
                 let evidence = Evidence {
                     successes,
                     episodes,
@@ -388,32 +488,36 @@ impl StoppingRule {
     }
 
     /// Stop (with the evidence) or refuse (with the reason) on `successes` of `episodes`
-    /// deterministic evaluation episodes.
+    /// deterministic evaluation episodes, judged at the per-look confidence: an
+    /// evaluation that stops at a look ([`StoppingRule::looks`]) passes exactly when it
+    /// has at most that look's failures (and a whole block, at most the allowance).
     ///
     /// # Errors
     /// [`Refusal::TooFewEpisodes`] when the evaluation is too small to support the
     /// threshold even without a failure, [`Refusal::BelowThreshold`] when its failures
-    /// keep the lower bound under it, [`Refusal::Invalid`] for `successes > episodes`.
+    /// keep the lower bound under the threshold,
+    /// [`Refusal::Invalid`] for `successes > episodes`.
     pub fn check(&self, successes: usize, episodes: usize) -> Result<Evidence, Refusal> {
-        let lower_bound = clopper_pearson_lower(successes, episodes, self.confidence)?;
-        let needed = self.min_episodes()?;
+        let confidence = self.look_confidence()?;
+        let lower_bound = clopper_pearson_lower(successes, episodes, confidence)?;
+        let needed = min_episodes(self.threshold, 0, confidence)?;
         if episodes < needed {
             return Err(Refusal::TooFewEpisodes {
                 episodes,
                 needed,
                 threshold: self.threshold,
-                confidence: self.confidence,
+                confidence,
             });
         }
+        let failures = episodes - successes;
         if lower_bound < self.threshold {
-            let failures = episodes - successes;
             return Err(Refusal::BelowThreshold {
                 successes,
                 episodes,
                 failures,
                 lower_bound,
                 threshold: self.threshold,
-                needed: min_episodes(self.threshold, failures, self.confidence)?,
+                needed: min_episodes(self.threshold, failures, confidence)?,
             });
         }
         Ok(Evidence {
@@ -464,5 +568,83 @@ mod tests {
         assert!(!ran, "the gate runs only on a pass");
         let failing = pass.gated_by(|| Err("simulator"));
         assert_eq!(failing, Err("simulator"));
+    }
+
+    #[test]
+    fn one_look_is_the_one_sided_bound_and_its_plan_errs_as_stated() {
+        let rule = StoppingRule::new(0.99, 0.95).expect("rule");
+        assert_eq!(rule.look_confidence(), Ok(0.95));
+        assert_eq!(rule.looks(), Ok(vec![299]));
+        let err = plan_error(0.99, &[299]);
+        assert!((err - 0.99f64.powi(299)).abs() < 1e-12, "{err}");
+    }
+
+    #[test]
+    fn a_sequential_plan_errs_at_most_as_stated_and_passes_a_good_policy_more_often() {
+        let one = StoppingRule::new(0.99, 0.95).expect("rule");
+        let three = StoppingRule::sequential(0.99, 0.95, 3).expect("rule");
+        let looks = three.looks().expect("looks");
+        assert_eq!(looks.len(), 4);
+        assert!(looks.windows(2).all(|w| w[0] < w[1]), "{looks:?}");
+        let confidence = three.look_confidence().expect("confidence");
+        assert!(
+            confidence > 0.95 && confidence < 1.0 - 0.05 / 4.0,
+            "{confidence}"
+        );
+        let err = plan_error(0.99, &looks);
+        assert!(
+            err <= 0.05 && err > 0.045,
+            "exact, not merely bounded: {err}"
+        );
+        // Each look passes exactly at its failures and not one more.
+        for (k, &n) in looks.iter().enumerate() {
+            assert!(three.judge(n - k, n).expect("judge").stops, "look {k}");
+            assert!(!three.judge(n - k - 1, n).expect("judge").stops, "look {k}");
+            assert!(
+                !three.judge(n - 1 - k, n - 1).expect("judge").stops,
+                "look {k}"
+            );
+        }
+        let block = three.block_episodes().expect("block");
+        assert!(
+            !three.judge(block - 4, block).expect("judge").stops,
+            "over the allowance"
+        );
+        // Monte Carlo with a seeded generator: at the threshold the plan passes about as
+        // often as computed, and a 99.8 % policy passes far more often than one look lets it.
+        let passes = |rule: &StoppingRule, p: f64| -> f64 {
+            use rand::{Rng, SeedableRng};
+            let looks = rule.looks().expect("looks");
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+            let trials = 4000;
+            let passed = (0..trials)
+                .filter(|_| {
+                    let mut failures = 0;
+                    let mut n = 0;
+                    looks.iter().enumerate().any(|(k, &look)| {
+                        while n < look {
+                            failures += usize::from(!rng.random_bool(p));
+                            n += 1;
+                        }
+                        failures <= k
+                    })
+                })
+                .count();
+            passed as f64 / trials as f64
+        };
+        let at_threshold = passes(&three, 0.99);
+        assert!(
+            (at_threshold - err).abs() < 0.015,
+            "{at_threshold} vs {err}"
+        );
+        let (good_one, good_three) = (passes(&one, 0.998), passes(&three, 0.998));
+        assert!(
+            good_one < 0.6 && good_three > 0.88,
+            "{good_one} {good_three}"
+        );
+        // Confirmations halve the error and keep the allowance.
+        let confirm = three.confirmation(0).expect("confirmation");
+        assert_eq!(confirm.max_failures, 3);
+        assert!(plan_error(0.99, &confirm.looks().expect("looks")) <= 0.025);
     }
 }

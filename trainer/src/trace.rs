@@ -115,7 +115,7 @@ pub fn trace(
 ) -> Result<Vec<TraceStep>> {
     let policy = Policy::from_blob(blob).map_err(|e| TrainError::Blob {
         what: "the traced policy".into(),
-        problem: format!("{e:?}"),
+        problem: e.to_string(),
     })?;
     let mut env = FetchEnv::new(evaluation.scene, evaluation.task, RewardKind::Sparse)?;
     let mut conditions = evaluation.conditions();

@@ -343,7 +343,6 @@ fn heads_short_of_the_evidence_are_trained_on_and_not_passed_on_as_proven() {
         stage_budget: 6,
         pipeline_budget: 8,
         pipeline_window: 1,
-        heads_evidence_episodes: 300,
         ..small_bc()
     };
     let mut bc = bc_trainer(&scene, expert, Strategy::SeparateFreeze, config, 3);

@@ -36,7 +36,6 @@ fn config(dir: &Path) -> RunConfig {
             batch_size: 64,
             pipeline_budget: 0,
             pipeline_window: 2,
-            heads_evidence_episodes: 4,
             ..BcConfig::default()
         },
         a3c: A3cConfig {

@@ -158,14 +158,21 @@ fn the_bound_overstates_the_rate_no_more_often_than_promised() {
 }
 
 #[test]
-fn an_evaluation_may_give_up_once_its_failures_pass_what_the_rule_allows() {
-    let rule = StoppingRule::new(0.99, 0.95).expect("valid rule");
-    // 299 clean episodes support 99 %; one failure needs 473 episodes, five need 1049.
-    assert_eq!(rule.allowed_failures(100), Ok(None));
-    assert_eq!(rule.allowed_failures(300), Ok(Some(0)));
-    assert_eq!(rule.allowed_failures(472), Ok(Some(0)));
-    assert_eq!(rule.allowed_failures(473), Ok(Some(1)));
-    assert_eq!(rule.allowed_failures(1049), Ok(Some(5)));
+fn a_sequential_evaluation_looks_where_each_allowed_failure_first_passes() {
+    // One look: 299 clean episodes support 99 % at 95 %; one failure needs 473.
+    assert_eq!(min_episodes(0.99, 0, 0.95), Ok(299));
+    assert_eq!(min_episodes(0.99, 1, 0.95), Ok(473));
+    assert_eq!(
+        StoppingRule::new(0.99, 0.95).and_then(|r| r.looks()),
+        Ok(vec![299])
+    );
+    // Three failures allowed (the default): four looks at a per-look confidence of about
+    // 97.8 %, whose plan errs 5 % in all (computed independently with SciPy's beta
+    // quantiles: 381, 571, 738, 894).
+    let rule = StoppingRule::sequential(0.99, 0.95, 3).expect("valid rule");
+    assert_eq!(rule.looks(), Ok(vec![381, 571, 738, 894]));
+    assert_eq!(rule.min_episodes(), Ok(381));
+    assert_eq!(rule.block_episodes(), Ok(894));
 }
 
 #[test]

@@ -19,14 +19,14 @@ const TINY: [&str; 14] = [
     "0",
     "--choreographer-budget",
     "8",
-    "--eval-every",
-    "0",
+    "--set",
+    "eval_every=0",
     "--eval-episodes",
     "10",
-    "--periodic-eval-episodes",
-    "4",
-    "--checkpoint-every",
-    "5",
+    "--set",
+    "periodic_eval_episodes=4",
+    "--set",
+    "checkpoint_every=5",
 ];
 
 /// Runs `trainer sweep --seeds SEEDS` into `out`; true when it exited successfully.
@@ -46,7 +46,7 @@ fn sweep_with(out: &Path, seeds: &str, jobs: &str, trainer_args: &[&str]) -> std
             "--heads-episodes",
             "12",
         ])
-        .arg("--out")
+        .arg("--run-dir")
         .arg(out)
         .arg("--")
         .args(trainer_args)

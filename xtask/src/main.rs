@@ -7,6 +7,7 @@ mod embedded_report;
 mod python;
 mod render;
 mod setup;
+mod slurm;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -27,6 +28,10 @@ enum Task {
         /// Also install the Cortex-M toolchain (Debian packages; as root) and record it.
         #[arg(long)]
         embedded: bool,
+        /// Also install Slurm and munge (Debian packages; as root), write a one-node
+        /// configuration and start the daemons (`cargo xtask test` stops them).
+        #[arg(long)]
+        slurm: bool,
     },
     /// Build the Cortex-M board images and print the footprint and instruction counts
     /// measured on the emulated targets.
@@ -52,12 +57,14 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let root = workspace_root();
     let result = match cli.command {
-        Task::Setup { embedded } => setup::run(&root).and_then(|_| {
+        Task::Setup { embedded, slurm } => setup::run(&root).and_then(|_| {
             if embedded {
-                embedded::setup(&root)
-            } else {
-                Ok(())
+                embedded::setup(&root)?;
             }
+            if slurm {
+                slurm::setup()?;
+            }
+            Ok(())
         }),
         Task::Embedded { check: true, .. } => embedded::test(&root),
         Task::Embedded { boards, .. } => embedded_report::run(&root, &boards),
@@ -125,7 +132,11 @@ fn demo(root: &Path) -> Result<(), String> {
         ],
     )?;
     let bin = |name: &str| root.join("target").join("release").join(name);
-    run(&bin("trainer"), &["all", "--run-dir", &path("")], root)?;
+    run(
+        &bin("trainer"),
+        &["all", "--force", "--run-dir", &path("")],
+        root,
+    )?;
     let (int8, f32_blob) = (path("policy-int8.blob"), path("policy-f32.blob"));
     let parity = |controller: &str, episodes: &str, file: &str| {
         let args = [
@@ -394,6 +405,7 @@ fn test(root: &Path) -> Result<(), String> {
     footprint(root)?;
     embedded::test(root)?;
     ffi_cortex_m(root)?;
+    slurm_sweep(root)?;
     // The Python package, after every cargo test.
     python::test(root)
 }
@@ -419,6 +431,31 @@ fn ffi_cortex_m(root: &Path) -> Result<(), String> {
             "--ignored",
         ],
     )
+}
+
+/// `trainer sweep --backend slurm` against a real Slurm started here (and stopped after,
+/// whatever the test's outcome); skipped with a warning where Slurm cannot be set up (not
+/// root, no package).
+fn slurm_sweep(root: &Path) -> Result<(), String> {
+    if let Err(e) = slurm::setup() {
+        eprintln!("xtask: warning: skipping the Slurm sweep test: {e}");
+        slurm::stop();
+        return Ok(());
+    }
+    let result = cargo(
+        root,
+        &[
+            "test",
+            "-p",
+            "trainer",
+            "--test",
+            "slurm",
+            "--",
+            "--ignored",
+        ],
+    );
+    slurm::stop();
+    result
 }
 
 /// policy-core's footprint bench: measures state, stack and blob sizes, and exits

@@ -8,7 +8,7 @@ use serde::Serialize;
 use crate::seeds::Stream;
 
 /// Something done to the world during an episode (`--perturb`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Perturbation {
     #[default]

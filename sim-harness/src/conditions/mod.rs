@@ -27,12 +27,13 @@ pub use sensor::Sensor;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::seeds::Stream;
 
 /// Sensor noise of a profile (standard deviations; 0 = exact).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SensorNoise {
     /// Object position, drawn every step, metres.
     pub object_pos_m: f64,
@@ -73,7 +74,8 @@ impl SensorNoise {
 }
 
 /// Per-episode dynamics randomisation: each factor is drawn uniformly in `[1 − r, 1 + r]`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DynamicsRange {
     /// Object mass (and inertia, as for a change of density).
     pub object_mass: f64,
@@ -90,7 +92,8 @@ impl DynamicsRange {
 
 /// A named set of conditions. `ideal` is the simulator as it is; the others are what a
 /// real arm with a camera sees.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Profile {
     pub name: String,
     pub sensor: SensorNoise,

@@ -76,10 +76,7 @@ fn render(args: &RenderArgs) -> Result<(), RenderError> {
         source,
     })?;
     let policy = Policy::from_blob(&bytes).map_err(|e| {
-        RenderError::Invalid(format!(
-            "{} is not a policy blob: {e:?}",
-            blob_path.display()
-        ))
+        RenderError::Invalid(format!("{} is not a policy blob: {e}", blob_path.display()))
     })?;
     let sequencing = match policy.kind() {
         ModelKind::Deployed => Sequencing::Arbiter,

@@ -320,7 +320,7 @@ pub fn render_evaluation(
     options: &RenderOptions,
 ) -> Result<RenderReport, RenderError> {
     let policy = Policy::from_blob(blob)
-        .map_err(|e| RenderError::Invalid(format!("the policy blob is invalid: {e:?}")))?;
+        .map_err(|e| RenderError::Invalid(format!("the policy blob is invalid: {e}")))?;
     let mut controller = Sequenced::new(policy, sequencing);
     let seeds = failures_first(results, n);
     let report = render_episodes(scene, task, &seeds, &mut controller, out, options)?;

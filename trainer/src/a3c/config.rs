@@ -96,6 +96,10 @@ pub struct A3cConfig {
     /// Confidence of [`StopRule::Confirmed`]'s and [`StopRule::LowerBound`]'s one-sided
     /// lower bound (all confirmations of a run together err at most this often).
     pub stop_confidence: f64,
+    /// The most failures a passing stopping evaluation (or confirmation) may have
+    /// ([`crate::stopping::StoppingRule::max_failures`]).
+    #[serde(default = "crate::bc::config::allowed_failures_default")]
+    pub stop_max_failures: usize,
     pub reward: Reward,
     pub schedule: Schedule,
     /// Reward for success at the end of the episode (both conditions).
@@ -181,6 +185,7 @@ impl Default for A3cConfig {
             stop_evaluations: 2,
             stop_rule: StopRule::Confirmed,
             stop_confidence: 0.95,
+            stop_max_failures: crate::bc::config::ALLOWED_FAILURES,
             reward: Reward::Dense,
             schedule: Schedule::EveryStep,
             success_reward: 2.0,
@@ -276,7 +281,7 @@ impl A3cConfig {
     /// # Errors
     /// [`StoppingError`] for a threshold or confidence outside (0, 1).
     pub fn stopping_rule(&self) -> Result<StoppingRule, StoppingError> {
-        StoppingRule::new(self.threshold, self.stop_confidence)
+        StoppingRule::sequential(self.threshold, self.stop_confidence, self.stop_max_failures)
     }
 
     /// The rule knocked stopping episodes must pass before a pass of
@@ -287,7 +292,12 @@ impl A3cConfig {
     /// [`StoppingError`] for a threshold or confidence outside (0, 1).
     pub fn knock_gate(&self) -> Result<Option<StoppingRule>, StoppingError> {
         match self.knock_share > 0.0 {
-            true => StoppingRule::new(self.knock_threshold, self.stop_confidence).map(Some),
+            true => StoppingRule::sequential(
+                self.knock_threshold,
+                self.stop_confidence,
+                self.stop_max_failures,
+            )
+            .map(Some),
             false => Ok(None),
         }
     }

@@ -84,12 +84,26 @@ pub struct BcConfig {
     /// have succeeded (the window starts afresh after a refusal).
     pub pipeline_window: usize,
     /// The pipeline stage stops when the expert-sequenced heads' lower confidence bound,
-    /// on a deterministic evaluation of up to `heads_evidence_episodes`, reaches this.
+    /// on a sequential deterministic evaluation, reaches this.
     pub heads_threshold: f64,
-    pub heads_evidence_episodes: usize,
-    /// Confidence of that lower bound (one-sided).
+    /// Confidence of that lower bound (one-sided, all the evaluation's looks together).
     pub heads_confidence: f64,
+    /// The most failures a passing evaluation of the heads may have
+    /// ([`crate::stopping::StoppingRule::max_failures`]).
+    #[serde(default = "allowed_failures_default")]
+    pub heads_max_failures: usize,
 }
+
+/// Failures a passing stopping evaluation may have by default: three keep a clean
+/// policy's first look short (381 episodes for 99 % at 95 %) and pass a 99.8 % policy on
+/// nine evaluations in ten. Configurations written before it existed read as none, the
+/// single look they were judged by.
+pub(crate) fn allowed_failures_default() -> usize {
+    0
+}
+
+/// The default allowance of new configurations ([`allowed_failures_default`]).
+pub const ALLOWED_FAILURES: usize = 3;
 
 impl BcConfig {
     /// The rule the pipeline stage stops on.
@@ -97,7 +111,11 @@ impl BcConfig {
     /// # Errors
     /// [`StoppingError`] for a threshold or confidence outside (0, 1).
     pub fn heads_rule(&self) -> Result<StoppingRule, StoppingError> {
-        StoppingRule::new(self.heads_threshold, self.heads_confidence)
+        StoppingRule::sequential(
+            self.heads_threshold,
+            self.heads_confidence,
+            self.heads_max_failures,
+        )
     }
 }
 
@@ -124,8 +142,8 @@ impl Default for BcConfig {
             pipeline_budget: 400,
             pipeline_window: 50,
             heads_threshold: 0.99,
-            heads_evidence_episodes: 300,
             heads_confidence: 0.95,
+            heads_max_failures: ALLOWED_FAILURES,
         }
     }
 }

@@ -41,10 +41,7 @@ pub fn robustness(args: RobustnessArgs) -> Result<()> {
     let config = RobustnessConfig {
         episodes: args.episodes,
         seed: args.seed,
-        threads: args
-            .threads
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-            .max(1),
+        threads: crate::cli::threads(args.threads),
         ..RobustnessConfig::new(args.task, args.object, blobs)
     };
     let report = run(&config)?;

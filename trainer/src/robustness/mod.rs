@@ -177,7 +177,7 @@ pub fn run(config: &RobustnessConfig) -> Result<Report> {
 fn policy(blob: &BlobUnderTest) -> Result<Policy<'_>> {
     Policy::from_blob(&blob.bytes).map_err(|e| TrainError::Blob {
         what: blob.path.display().to_string(),
-        problem: format!("{e:?}"),
+        problem: e.to_string(),
     })
 }
 

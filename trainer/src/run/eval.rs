@@ -100,11 +100,10 @@ impl Evaluator<'_> {
         Ok(report)
     }
 
-    /// A stopping rule's evidence on `blob`: up to `episodes` deterministic episodes from
-    /// evaluation episode [`RunConfig::evidence_offset`] on (independent of the final
-    /// evaluation's), given up at the failure that shows the rule cannot stop (the verdict
-    /// is then the full evaluation's, on the episodes up to that failure). Against a rule
-    /// that no evaluation of `episodes` can pass it runs in full, as a measurement.
+    /// A stopping rule's evidence on `blob`: a sequential evaluation of deterministic
+    /// episodes from evaluation episode [`RunConfig::evidence_offset`] on (independent of
+    /// the final evaluation's), ended at the first of the rule's looks that passes or at
+    /// the failure that shows none can ([`Evaluator::sequential`]).
     ///
     /// # Errors
     /// As [`Evaluator::run`], or a rule whose threshold no evaluation supports.
@@ -113,28 +112,44 @@ impl Evaluator<'_> {
         blob: &[u8],
         sequencing: Sequencing,
         rule: &StoppingRule,
-        episodes: usize,
     ) -> Result<Verdict> {
-        self.evidence_under(blob, sequencing, rule, episodes, Perturbation::None)
+        let offset = self.config.evidence_offset;
+        self.sequential(blob, sequencing, rule, offset, Perturbation::None)
     }
 
-    /// [`Evaluator::evidence`] with `perturbation` on every stopping episode.
-    fn evidence_under(
+    /// `rule`'s sequential evaluation of `blob` on episodes from the `offset`-th: each
+    /// look's episodes run as one block (in parallel), given up once the failures exceed
+    /// the rule's allowance, and the evaluation ends at the first look with no more
+    /// failures than it allows. Which episodes ran depends on the results alone, never on
+    /// the thread count.
+    ///
+    /// # Errors
+    /// As [`Evaluator::evidence`].
+    fn sequential(
         &self,
         blob: &[u8],
         sequencing: Sequencing,
         rule: &StoppingRule,
-        episodes: usize,
+        offset: usize,
         perturbation: Perturbation,
     ) -> Result<Verdict> {
-        let allowed = rule.allowed_failures(episodes)?;
-        let offset = self.config.evidence_offset;
-        let report = self.run_at(blob, sequencing, (episodes, offset), allowed, perturbation)?;
-        Ok(rule.judge(report.successes(), report.episodes)?)
+        let (mut episodes, mut successes) = (0, 0);
+        for (allowed, look) in rule.looks()?.into_iter().enumerate() {
+            let left = rule.max_failures - (episodes - successes);
+            let block = (look - episodes, offset + episodes);
+            let report = self.run_at(blob, sequencing, block, Some(left), perturbation)?;
+            let gave_up = report.episodes < block.0;
+            episodes += report.episodes;
+            successes += report.successes();
+            if gave_up || episodes - successes <= allowed {
+                break;
+            }
+        }
+        Ok(rule.judge(successes, episodes)?)
     }
 
     /// [`Evaluator::evidence`] on knocked stopping episodes (the same episodes, each
-    /// knocked after the lift), judged by the choreographer's knock gate.
+    /// knocked after the lift), judged sequentially by the choreographer's knock gate.
     ///
     /// # Errors
     /// As [`Evaluator::evidence`].
@@ -144,8 +159,8 @@ impl Evaluator<'_> {
         sequencing: Sequencing,
         gate: &StoppingRule,
     ) -> Result<Verdict> {
-        let episodes = self.config.periodic_eval_episodes;
-        let verdict = self.evidence_under(blob, sequencing, gate, episodes, Perturbation::Knock)?;
+        let offset = self.config.evidence_offset;
+        let verdict = self.sequential(blob, sequencing, gate, offset, Perturbation::Knock)?;
         eprintln!(
             "choreographer: knock gate {}/{} (lower bound {:.2} %, needs {:.1} %): {}",
             verdict.evidence.successes,
@@ -172,10 +187,10 @@ impl Evaluator<'_> {
     }
 
     /// Confirmation `k` of a pass of `rule` by `blob` ([`StoppingRule::confirmation`]):
-    /// fresh evaluation episodes, in consecutive blocks after the `screen` stopping
-    /// episodes, so no two confirmations and no periodic evaluation share one. With
-    /// `give_up` it ends at the first failure that decides it; without, it runs in full,
-    /// as a measurement.
+    /// fresh evaluation episodes, in consecutive blocks after the stopping episodes (the
+    /// most `rule`'s screen can take), so no two confirmations and no periodic evaluation
+    /// share one. With `give_up` it is sequential ([`Evaluator::sequential`]); without, it
+    /// runs its whole block, as a measurement.
     ///
     /// # Errors
     /// As [`Evaluator::evidence`].
@@ -184,22 +199,20 @@ impl Evaluator<'_> {
         blob: &[u8],
         sequencing: Sequencing,
         rule: &StoppingRule,
-        screen: usize,
         k: usize,
         give_up: bool,
     ) -> Result<Verdict> {
-        let first = self.config.evidence_offset + screen;
+        let first = self.config.evidence_offset + rule.block_episodes()?;
         let (offset, episodes) = rule.confirmation_episodes(first, k)?;
         let confirm = rule.confirmation(k)?;
-        let allowed = match give_up {
-            true => confirm.allowed_failures(episodes)?,
-            false => None,
-        };
+        if give_up {
+            return self.sequential(blob, sequencing, &confirm, offset, Perturbation::None);
+        }
         let report = self.run_at(
             blob,
             sequencing,
             (episodes, offset),
-            allowed,
+            None,
             Perturbation::None,
         )?;
         Ok(confirm.judge(report.successes(), report.episodes)?)
@@ -215,16 +228,12 @@ impl Evaluator<'_> {
         blob: &[u8],
         sequencing: Sequencing,
         rule: &StoppingRule,
-        episodes: usize,
         k: usize,
     ) -> Result<Judged> {
-        let (screen, gate) = self.gated(
-            blob,
-            sequencing,
-            self.evidence(blob, sequencing, rule, episodes)?,
-        )?;
+        let (screen, gate) =
+            self.gated(blob, sequencing, self.evidence(blob, sequencing, rule)?)?;
         let confirmation = match screen.stops {
-            true => Some(self.confirmation(blob, sequencing, rule, episodes, k, true)?),
+            true => Some(self.confirmation(blob, sequencing, rule, k, true)?),
             false => None,
         };
         Ok(Judged {
@@ -264,25 +273,20 @@ impl Evaluator<'_> {
     /// As [`Evaluator::evidence`].
     pub fn deployed(&self, model: &Model, confirmations: usize) -> Result<Judged> {
         let (_, blob) = self.blob(model, ModelKind::Deployed, Precision::F32)?;
-        let episodes = self.config.periodic_eval_episodes;
         let rule = self.config.a3c.stopping_rule()?;
         let arbiter = Sequencing::Arbiter;
         match self.config.a3c.stop_rule {
-            StopRule::Confirmed => {
-                self.confirmed_evidence(&blob, arbiter, &rule, episodes, confirmations)
-            }
+            StopRule::Confirmed => self.confirmed_evidence(&blob, arbiter, &rule, confirmations),
             StopRule::LowerBound => {
-                let (screen, gate) = self.gated(
-                    &blob,
-                    arbiter,
-                    self.evidence(&blob, arbiter, &rule, episodes)?,
-                )?;
+                let (screen, gate) =
+                    self.gated(&blob, arbiter, self.evidence(&blob, arbiter, &rule)?)?;
                 Ok(Judged {
                     gate,
                     ..Judged::unconfirmed(screen)
                 })
             }
             StopRule::Consecutive => {
+                let episodes = self.config.periodic_eval_episodes;
                 let offset = self.config.evidence_offset;
                 let report =
                     self.run_at(&blob, arbiter, (episodes, offset), None, Perturbation::None)?;

@@ -1,5 +1,5 @@
 //! `trainer all`: behaviours → choreographer → export → final evaluation, into a run
-//! directory: config.json, metrics.csv, checkpoints/, plots/, the two blobs and
+//! directory: config.json and config.toml, metrics.csv, checkpoints/, plots/, the two blobs and
 //! summary.json. Every file is written atomically.
 //!
 //! [`run_all`] is the run as its stages ([`stages`]); the run's record and clocks are in
@@ -13,7 +13,7 @@ pub mod stages;
 use std::path::PathBuf;
 
 use policy_core::arch::{Head, ModelKind};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::{Object, Scene, Task};
 
@@ -29,8 +29,9 @@ use output::{Metrics, RunEvidence, write_json};
 use record::Checkpointer;
 use stages::Shipped;
 
-/// Everything a run is configured by (written to config.json).
-#[derive(Clone, Debug, Serialize)]
+/// Everything a run is configured by (written to config.json and, as the
+/// [`crate::config`] layers resolve it, config.toml).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunConfig {
     pub task: Task,
     pub object: Object,
@@ -60,6 +61,8 @@ pub struct RunConfig {
     pub ideal_share: f64,
     /// Periodic deterministic evaluation every this many training episodes (0: off).
     pub eval_every: usize,
+    /// Episodes of each periodic measurement (not the stopping rules' evaluations, whose
+    /// looks decide their length).
     pub periodic_eval_episodes: usize,
     /// First evaluation episode of the stopping rules' evaluations (the pipeline stage's
     /// and the choreographer's): beyond `final_eval_episodes`, the stopping evidence and
@@ -105,6 +108,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         None
     };
     write_json(&out.join("config.json"), config)?;
+    atomic_file::write(&out.join("config.toml"), config.to_toml()?.as_bytes())?;
     let clock = Checkpointer::new(config, snapshot.as_ref().map(|s| &s.progress));
     let scene = Scene::load(config.object)?;
     let expert = Expert::new(

@@ -61,7 +61,15 @@ pub fn load(config: &RunConfig) -> Result<Option<RunSnapshot>> {
     }
     let snapshot = RunSnapshot::load(&path, VERSION)?;
     let now = config_value(config)?;
-    if snapshot.progress.config != now {
+    // The thread count changes speed only: a run may resume on another machine.
+    let without_threads = |v: &serde_json::Value| {
+        let mut v = v.clone();
+        if let Some(map) = v.as_object_mut() {
+            map.remove("threads");
+        }
+        v
+    };
+    if without_threads(&snapshot.progress.config) != without_threads(&now) {
         let (Some(then), Some(now)) = (snapshot.progress.config.as_object(), now.as_object())
         else {
             return Err(TrainError::file(&path, "unreadable configuration"));
@@ -80,6 +88,7 @@ pub fn load(config: &RunConfig) -> Result<Option<RunSnapshot>> {
             ),
         ));
     }
+    eprintln!("--resume: continuing from {}", path.display());
     Ok(Some(snapshot))
 }
 

@@ -86,7 +86,7 @@ pub fn behaviours(
     let check = |model: &Model| -> Result<Verdict> {
         let (_, blob) = eval.blob(model, ModelKind::Behaviours, Precision::F32)?;
         let sequencing = Sequencing::Expert(eval.expert);
-        eval.evidence(&blob, sequencing, &rule, config.bc.heads_evidence_episodes)
+        eval.evidence(&blob, sequencing, &rule)
     };
     bc.train(
         &BcHooks {
@@ -173,10 +173,9 @@ pub fn choreographer(
     if a3c_config.stop_rule == StopRule::Confirmed && unconfirmed.is_some() {
         let (_, blob) = eval.blob(model, ModelKind::Deployed, Precision::F32)?;
         let rule = a3c_config.stopping_rule()?;
-        let screen = config.periodic_eval_episodes;
         let k = result.confirmations;
         let sequencing = Sequencing::Arbiter;
-        result.evidence = Some(eval.confirmation(&blob, sequencing, &rule, screen, k, false)?);
+        result.evidence = Some(eval.confirmation(&blob, sequencing, &rule, k, false)?);
     }
     Ok(result)
 }

@@ -11,6 +11,7 @@
 //! sweep's records never mix configurations.
 
 mod chart;
+pub mod slurm;
 mod table;
 
 use std::fs::OpenOptions;
@@ -106,7 +107,7 @@ pub fn current_commit() -> String {
 }
 
 /// Options the sweep sets itself for each seed.
-const RESERVED: [&str; 4] = ["--seed", "--threads", "--run-dir", "--resume"];
+const RESERVED: [&str; 5] = ["--seed", "--threads", "--run-dir", "--resume", "--force"];
 
 /// Where a sweep records what it was started with.
 pub const MANIFEST_FILE: &str = "sweep.json";
@@ -135,7 +136,7 @@ pub enum SweepError {
     Report { path: PathBuf, message: String },
     #[error(
         "{} was started with {earlier}, this sweep has {now}: its records would mix \
-         configurations; use another --out, or --allow-mixed to go on anyway",
+         configurations; use another --run-dir, or --allow-mixed to go on anyway",
         path.display()
     )]
     Mixed {
@@ -336,6 +337,7 @@ fn thread_check(config: &SweepConfig, seed: u64) -> Result<bool, SeedError> {
             "1".into(),
             "--run-dir".into(),
             dir.display().to_string(),
+            "--force".into(),
         ];
         args.extend(config.trainer_args.iter().cloned());
         // A run that fails its verification still writes its blobs: compare them too.
@@ -483,18 +485,35 @@ fn run_seed(config: &SweepConfig, seed: u64, commit: &str) -> Row {
             }
         }
     };
-    let summary = match summary {
-        Ok(summary) => summary,
-        Err(e) => return row.failed(&e),
-    };
+    match summary {
+        Ok(summary) => Row {
+            action: row.action,
+            ..finished_row(config, seed, commit, &summary)
+        },
+        Err(e) => row.failed(&e),
+    }
+}
+
+/// The row of a seed whose run finished (its `summary.json`): ok only when the run met
+/// every target it verifies and its heads were measured. A run directory without the
+/// commit that trained it (a Slurm task writes none) gets this sweep's `commit`, which
+/// its manifest holds equal to the submission's.
+fn finished_row(config: &SweepConfig, seed: u64, commit: &str, summary: &RunSummary) -> Row {
+    let dir = config.out.join(format!("seed-{seed}"));
+    let log = config.out.join("logs").join(format!("seed-{seed}.log"));
+    let provenance = dir.join(PROVENANCE_FILE);
+    if !provenance.exists() {
+        let _ = atomic_file::write(&provenance, commit.as_bytes());
+    }
+    let mut row = Row::pending(seed);
     row.commit = std::fs::read_to_string(&provenance).unwrap_or_else(|_| "unknown".into());
     row.config_hash = config_hash(&dir.join("config.json"));
-    row.fill_from_summary(&summary);
+    row.fill_from_summary(summary);
     if let Some(failure) = &summary.failure {
         row.failed_stage = failure.stage.clone();
         return row.failed(&SeedError::Unverified(failure.reached.clone()));
     }
-    match heads(config, seed, &dir, &log, &summary) {
+    match heads(config, seed, &dir, &log, summary) {
         Ok(Some(heads)) => row.fill_heads(&heads),
         Ok(None) => {}
         Err(e) => return row.failed(&e),
@@ -542,9 +561,8 @@ fn train(
         "--run-dir".into(),
         dir.display().to_string(),
     ];
-    if resume {
-        args.push("--resume".into());
-    }
+    // The seed's directory is the sweep's own: a run that left no checkpoint starts over.
+    args.push(if resume { "--resume" } else { "--force" }.into());
     args.extend(config.trainer_args.iter().cloned());
     run_child(&config.exe, &args, log)
 }
@@ -688,7 +706,7 @@ mod tests {
             thread_check: 0,
         };
         assert!(validate(&config(&["--reward", "sparse"])).is_ok());
-        for reserved in ["--seed", "--threads=2", "--run-dir", "--resume"] {
+        for reserved in ["--seed", "--threads=2", "--run-dir", "--resume", "--force"] {
             assert!(
                 matches!(
                     validate(&config(&[reserved, "3"])),

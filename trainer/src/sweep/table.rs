@@ -14,6 +14,8 @@ use crate::stats::wilson95;
 pub enum Status {
     /// Not run yet (only in reports written while the sweep is going).
     Pending,
+    /// Its Slurm task is running.
+    Running,
     Ok,
     Failed,
 }
@@ -29,6 +31,8 @@ pub enum Action {
     Resumed,
     /// The run directory already had a complete `summary.json`.
     Skipped,
+    /// Submitted to Slurm by this invocation.
+    Submitted,
 }
 
 /// One seed's figures (the columns of `sweep.csv`; rates in [0, 1]).
@@ -265,7 +269,7 @@ pub fn markdown(rows: &[Row]) -> String {
     }
     let done: Vec<&Row> = rows
         .iter()
-        .filter(|r| r.status != Status::Pending)
+        .filter(|r| !matches!(r.status, Status::Pending | Status::Running))
         .collect();
     for (name, pick) in [
         (

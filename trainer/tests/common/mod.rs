@@ -1,5 +1,8 @@
 //! Helpers shared by the trainer's integration tests.
 
+// Each test binary that includes this module uses some of its helpers.
+#![allow(dead_code)]
+
 use std::path::Path;
 
 /// A run's summary.json without the fields that measure time (each must be present).
@@ -18,4 +21,31 @@ pub fn summary_without_times(dir: &Path) -> serde_json::Value {
         assert!(map.remove(key).is_some(), "summary lacks {key}");
     }
     json
+}
+
+/// sweep.csv's records without what depends on when and how a seed ran (its wall clocks
+/// and whether this invocation trained or found it), one map per row.
+pub fn sweep_records_without_times(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
+    let mut reader =
+        csv::Reader::from_path(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let header: Vec<String> = reader
+        .headers()
+        .expect("a header")
+        .iter()
+        .map(str::to_owned)
+        .collect();
+    reader
+        .records()
+        .map(|record| {
+            let record = record.expect("a record");
+            header
+                .iter()
+                .cloned()
+                .zip(record.iter().map(str::to_owned))
+                .filter(|(k, _)| {
+                    !["action", "wall_clock_s", "train_wall_clock_s"].contains(&k.as_str())
+                })
+                .collect()
+        })
+        .collect()
 }
