@@ -141,7 +141,7 @@ impl Default for BcConfig {
             explore: false,
             pipeline_budget: 400,
             pipeline_window: 50,
-            heads_threshold: 0.99,
+            heads_threshold: 0.995,
             heads_confidence: 0.95,
             heads_max_failures: ALLOWED_FAILURES,
         }
