@@ -70,7 +70,27 @@ pub use policy::{HeadOut, Policy, PolicyState, SAFE_ACTION, StepError, StepOut, 
 #[cfg(test)]
 mod tests {
     #[test]
-    fn input_is_observation_plus_goal() {
-        assert_eq!(super::OBS_DIM, 25 + 3);
+    fn the_named_input_fields_tile_the_policy_input_exactly() {
+        use super::layout::*;
+        let fields = [
+            GRIP_POS,
+            OBJECT_POS,
+            OBJECT_REL_POS,
+            GRIPPER_STATE,
+            OBJECT_ROT,
+            OBJECT_VELP,
+            OBJECT_VELR,
+            GRIP_VELP,
+            GRIPPER_VEL,
+            DESIRED_GOAL,
+        ];
+        let mut next = 0;
+        for field in fields {
+            assert_eq!(field.start, next, "a gap or an overlap before {field:?}");
+            next = field.end;
+        }
+        assert_eq!(next, super::OBS_DIM, "the fields end where the input does");
+        assert!(OBJECT_ROT.contains(&OBJECT_YAW));
+        assert_eq!(DESIRED_GOAL.start, OBS_LEN);
     }
 }

@@ -293,8 +293,15 @@ fn hundred_thousand_mutated_blobs_give_ok_or_typed_errors() {
         }
         *seen.entry((family, outcome)).or_default() += 1;
     }
-    let total: usize = seen.values().sum();
-    assert_eq!(total, N);
+    // Every family of damage must be refused at least once: a mutation that did nothing
+    // would only ever load.
+    for family in FAMILIES {
+        assert!(
+            seen.keys()
+                .any(|(f, outcome)| *f == family && *outcome != "Ok"),
+            "{family:?} was never refused"
+        );
+    }
     for ((family, outcome), n) in &seen {
         println!("{family:?} -> {outcome}: {n}");
     }

@@ -182,3 +182,69 @@ fn all_help_lists_at_most_25_options() {
         .count();
     assert!((10..=25).contains(&options), "{options} options:\n{help}");
 }
+
+#[test]
+fn behaviours_then_the_choreographer_from_them_and_a_comparison_run_from_the_command_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (behaviours, choreo) = (dir.path().join("beh"), dir.path().join("choreo"));
+    let mut args = vec![
+        "behaviours",
+        "--threads",
+        "2",
+        "--run-dir",
+        path(&behaviours),
+    ];
+    args.extend(TINY);
+    let out = trainer(&args);
+    // Heads this small miss their target: the run says so and still exports them.
+    assert!(stderr(&out).contains("failed at stage"), "{}", stderr(&out));
+    assert!(
+        behaviours
+            .join("checkpoints/behaviours.safetensors")
+            .exists()
+    );
+
+    let mut args = vec![
+        "choreographer",
+        "--from",
+        path(&behaviours),
+        "--run-dir",
+        path(&choreo),
+    ];
+    args.extend(TINY);
+    let out = trainer(&args);
+    assert!(
+        stderr(&out).contains("failed at stage choreographer"),
+        "{}",
+        stderr(&out)
+    );
+    let config: serde_json::Value =
+        serde_json::from_slice(&read(&choreo.join("config.json"))).expect("config.json");
+    assert_eq!(config["behaviours_from"], path(&behaviours));
+    let summary: serde_json::Value =
+        serde_json::from_slice(&read(&choreo.join("summary.json"))).expect("summary.json");
+    assert_eq!(summary["train_episodes_by_stage"]["choreographer"], 10);
+    assert!(choreo.join("policy-int8.blob").exists());
+
+    let compare = dir.path().join("compare");
+    let out = trainer(&[
+        "compare",
+        "--seeds",
+        "1..1",
+        "--stage-budget",
+        "3",
+        "--eval-every",
+        "0",
+        "--eval-episodes",
+        "2",
+        "--threads",
+        "2",
+        "--run-dir",
+        path(&compare),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let table = String::from_utf8_lossy(&read(&compare.join("compare.md"))).into_owned();
+    for strategy in ["sequential", "separate-freeze", "end-to-end"] {
+        assert!(table.contains(strategy), "{strategy} missing:\n{table}");
+    }
+}

@@ -174,7 +174,9 @@ fn a_sequential_evaluation_looks_where_each_allowed_failure_first_passes() {
     assert_eq!(rule.min_episodes(), Ok(381));
     assert_eq!(rule.block_episodes(), Ok(894));
     // The heads' rule: 99.5 % at 95 % (SciPy: 764, 1145, 1478, 1790).
-    let heads = trainer::bc::BcConfig::default().heads_rule().expect("heads rule");
+    let heads = trainer::bc::BcConfig::default()
+        .heads_rule()
+        .expect("heads rule");
     assert_eq!(heads.looks(), Ok(vec![764, 1145, 1478, 1790]));
 }
 
