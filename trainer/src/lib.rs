@@ -15,6 +15,7 @@ pub mod model;
 pub mod optim;
 pub mod plot;
 pub mod progress;
+pub mod results;
 pub mod resume;
 pub mod robustness;
 pub mod run;

@@ -45,6 +45,8 @@ enum Command {
     Robustness(trainer::robustness::cli::RobustnessArgs),
     /// Run the hand-engineered expert and report its success rate.
     Expert(cli::expert::ExpertArgs),
+    /// Write docs/results.md from the committed sweep records.
+    Results(cli::results::ResultsArgs),
 }
 
 fn run(command: Command) -> Result<()> {
@@ -59,6 +61,7 @@ fn run(command: Command) -> Result<()> {
         Command::Sweep(args) => cli::sweep::run(args),
         Command::Robustness(args) => trainer::robustness::cli::robustness(args),
         Command::Expert(args) => cli::expert::run(&args),
+        Command::Results(args) => cli::results::run(&args),
     }
 }
 

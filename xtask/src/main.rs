@@ -51,6 +51,8 @@ enum Task {
     /// Set up, then `cargo xtask test`'s Python part alone: a virtualenv in
     /// target/python-venv, the package built with maturin, pytest on python/tests.
     Python,
+    /// Regenerate docs/results.md from the committed sweep records in docs/records/.
+    Results,
 }
 
 fn main() -> ExitCode {
@@ -72,6 +74,20 @@ fn main() -> ExitCode {
         Task::Test => setup::run(&root).and_then(|_| test(&root)),
         Task::Bench => setup::run(&root).and_then(|_| bench(&root)),
         Task::Python => setup::run(&root).and_then(|_| python::test(&root)),
+        Task::Results => setup::run(&root).and_then(|_| {
+            cargo(
+                &root,
+                &[
+                    "run",
+                    "--release",
+                    "--quiet",
+                    "-p",
+                    "trainer",
+                    "--",
+                    "results",
+                ],
+            )
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,6 +4,7 @@
 pub mod compare;
 pub mod eval;
 pub mod expert;
+pub mod results;
 pub mod sweep;
 pub mod train;
 

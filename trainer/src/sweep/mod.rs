@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde::Deserialize;
 
-pub use table::{Action, Row, Status};
+pub use table::{Action, Row, Status, median, quantile, summary_table};
 
 /// An inclusive range of run seeds, written `A..B` (or `A..=B`, or one seed `A`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

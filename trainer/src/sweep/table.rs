@@ -3,13 +3,13 @@
 
 use std::fmt::Write as _;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::{HeadsReport, RunSummary};
 use crate::stats::wilson95;
 
 /// Whether a seed's row is complete.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Status {
     /// Not run yet (only in reports written while the sweep is going).
@@ -21,7 +21,7 @@ pub enum Status {
 }
 
 /// What this sweep did for the seed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Action {
     None,
@@ -35,8 +35,9 @@ pub enum Action {
     Submitted,
 }
 
-/// One seed's figures (the columns of `sweep.csv`; rates in [0, 1]).
-#[derive(Clone, Debug, Serialize)]
+/// One seed's figures (the columns of `sweep.csv`; rates in [0, 1]). Columns added after a
+/// record was written read as empty.
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Row {
     pub seed: u64,
     pub status: Status,
@@ -68,13 +69,17 @@ pub struct Row {
     /// The final evaluation lies in the choreographer's stopping evidence's interval.
     pub final_inside_evidence: Option<bool>,
     /// The stage whose verification the run failed (empty: none).
+    #[serde(default)]
     pub failed_stage: String,
     /// The run's configuration, without seed and threads (see `config_hash`).
+    #[serde(default)]
     pub config_hash: String,
     /// The commit that trained the run.
+    #[serde(default)]
     pub commit: String,
     /// The same run with `--threads 1` wrote byte-identical blobs (seeds the sweep's
     /// thread check ran on).
+    #[serde(default)]
     pub threads_identical: Option<bool>,
     pub error: String,
 }
@@ -226,16 +231,17 @@ const SUMMARISED: [Column; 6] = [
     (|r| r.wall_clock_s, |x| format!("{x:.0} s")),
 ];
 
+/// The header of `sweep.md`'s table (and of [`summary`]'s rows).
+pub const HEADER: &str = "| seed | training episodes (approach / grasp / retract / pipeline / choreographer) \
+     | total | heads, expert-sequenced (95 % CI) | f32 (95 % CI) | int8 (95 % CI) \
+     | final inside stopping evidence | training wall clock | wall clock |\n\
+     |---|---|---|---|---|---|---|---|---|\n";
+
 /// `sweep.md`: one line per seed, then min / 5th percentile / median / max over every seed
 /// that has run (failed runs included: a distribution without them would flatter the
 /// recipe), then the failed seeds' errors.
 pub fn markdown(rows: &[Row]) -> String {
-    let mut md = String::from(
-        "| seed | training episodes (approach / grasp / retract / pipeline / choreographer) \
-         | total | heads, expert-sequenced (95 % CI) | f32 (95 % CI) | int8 (95 % CI) \
-         | final inside stopping evidence | training wall clock | wall clock |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
-    );
+    let mut md = String::from(HEADER);
     for r in rows {
         let stages = match (r.episodes_approach, r.episodes_choreographer) {
             (Some(_), Some(_)) => format!(
@@ -267,6 +273,20 @@ pub fn markdown(rows: &[Row]) -> String {
             r.wall_clock_s.map_or("–".into(), |s| format!("{s:.0} s")),
         );
     }
+    md.push_str(&summary(rows));
+    md
+}
+
+/// [`HEADER`] and [`summary`]: the distribution alone (for `docs/results.md`).
+pub fn summary_table(rows: &[Row]) -> String {
+    format!("{HEADER}{}", summary(rows))
+}
+
+/// The min / 5th percentile / median / max rows of `sweep.md`'s table (under its header),
+/// over every seed that has run, then the knocked figure, the count of failed seeds, the
+/// thread checks and the failed seeds' errors.
+pub fn summary(rows: &[Row]) -> String {
+    let mut md = String::new();
     let done: Vec<&Row> = rows
         .iter()
         .filter(|r| !matches!(r.status, Status::Pending | Status::Running))
