@@ -1,4 +1,5 @@
-//! `trainer results`: writes `docs/results.md` from the committed sweep records.
+//! `trainer results`: writes `docs/results.md` from the committed sweep records, and each
+//! shipped model's card (`models/NAME.md`) from the files beside it.
 
 use std::path::PathBuf;
 
@@ -13,9 +14,12 @@ pub struct ResultsArgs {
     /// The page to write.
     #[arg(long, default_value = "docs/results.md")]
     pub out: PathBuf,
+    /// The shipped models, whose cards are rewritten.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
 }
 
-/// Generates the page and writes it atomically.
+/// Generates the page and the cards and writes them atomically.
 ///
 /// # Errors
 /// An unreadable record, or a page that cannot be written.
