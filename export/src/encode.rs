@@ -137,6 +137,21 @@ pub fn stored_tensors(
 ///
 /// # Errors
 /// [`ExportError::Encode`], or [`ExportError::SelfCheck`] if policy-core rejects the result.
+///
+/// # Examples
+///
+/// A seeded checkpoint as an int8 and an f32 blob, both read back by policy-core.
+///
+/// ```
+/// use export::{Checkpoint, Precision, encode};
+/// use policy_core::{ModelKind, Policy};
+///
+/// let checkpoint = Checkpoint::random(ModelKind::Deployed, 7);
+/// let int8 = encode(&checkpoint, Precision::Int8).expect("encodes");
+/// let f32_blob = encode(&checkpoint, Precision::F32).expect("encodes");
+/// assert!(int8.len() * 3 < f32_blob.len(), "int8 weights take a quarter of the bytes");
+/// assert_eq!(Policy::from_blob(&int8).expect("decodes").kind(), ModelKind::Deployed);
+/// ```
 pub fn encode(checkpoint: &Checkpoint, precision: Precision) -> Result<Vec<u8>, ExportError> {
     let tensors = stored_tensors(checkpoint, precision)?;
     let blob = assemble(

@@ -295,6 +295,26 @@ impl<'a> Policy<'a> {
     ///
     /// # Errors
     /// A [`BlobError`] naming the first problem found.
+    ///
+    /// # Examples
+    ///
+    /// A shipped blob loads; the same bytes with one flipped bit are refused by name.
+    ///
+    /// ```
+    /// use policy_core::{BlobError, ModelKind, Policy, Precision};
+    ///
+    /// let blob = include_bytes!("../../models/cube-default-int8.blob");
+    /// let policy = Policy::from_blob(blob).expect("a valid blob");
+    /// assert_eq!(policy.kind(), ModelKind::Deployed);
+    /// assert_eq!(policy.precision(), Precision::Int8);
+    ///
+    /// let mut damaged = blob.to_vec();
+    /// damaged[200] ^= 0x10;
+    /// assert!(matches!(
+    ///     Policy::from_blob(&damaged),
+    ///     Err(BlobError::CrcMismatch { .. })
+    /// ));
+    /// ```
     pub fn from_blob(blob: &'a [u8]) -> Result<Policy<'a>, BlobError> {
         let mut tensors: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
         let mut scales: [&'a [u8]; TENSORS.len()] = [&[]; TENSORS.len()];
@@ -395,6 +415,32 @@ impl<'a> Policy<'a> {
     /// # Errors
     /// [`StepError::NonFiniteInput`] or [`StepError::NonFiniteOutput`]; `state` is then
     /// unchanged and [`PolicyState::safe_action`] is the action to send.
+    ///
+    /// # Examples
+    ///
+    /// One control period, and what to send when the sensor reads NaN.
+    ///
+    /// ```
+    /// use policy_core::{OBS_DIM, Policy, PolicyState, StepError};
+    ///
+    /// let policy = Policy::from_blob(include_bytes!("../../models/cube-default-int8.blob"))
+    ///     .expect("a valid blob");
+    /// let mut state = PolicyState::new();
+    /// let out = policy.step(&mut state, &[0.1; OBS_DIM]).expect("finite input");
+    /// assert!(out.action.iter().all(|a| a.abs() <= 1.0));
+    /// let chosen = out.behaviour.expect("a deployed policy chooses a behaviour");
+    /// assert!(out.probabilities[chosen.index()] >= 1.0 / 3.0);
+    ///
+    /// let mut obs = [0.1; OBS_DIM];
+    /// obs[5] = f32::NAN;
+    /// let before = state;
+    /// assert!(matches!(
+    ///     policy.step(&mut state, &obs),
+    ///     Err(StepError::NonFiniteInput { index: 5 })
+    /// ));
+    /// assert_eq!(state, before, "a refused step leaves the state alone");
+    /// let _hold = state.safe_action();
+    /// ```
     pub fn step(
         &self,
         state: &mut PolicyState,
