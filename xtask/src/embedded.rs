@@ -180,10 +180,6 @@ fn missing(min: (u32, u32)) -> Vec<&'static str> {
     missing
 }
 
-fn is_root() -> bool {
-    first_line("id", &["-u"]).as_deref() == Some("0")
-}
-
 fn apt(args: &[&str]) -> Result<(), String> {
     println!("xtask: apt-get {}", args.join(" "));
     let status = Command::new("apt-get")
@@ -209,7 +205,7 @@ pub fn setup(root: &Path) -> Result<(), String> {
     let need = missing(min);
     if !need.is_empty() {
         let line = install_line();
-        if !is_root() {
+        if !crate::is_root() {
             return Err(format!(
                 "the Cortex-M toolchain (rustc {}.{} or newer) is missing or too old ({}); \
                  run as root: {line}",
@@ -218,6 +214,11 @@ pub fn setup(root: &Path) -> Result<(), String> {
                 need.join(", ")
             ));
         }
+        println!(
+            "xtask: setup: installing {} (Debian packages: the system rustc that builds \
+             `core` for Cortex-M, the linker and QEMU's boards) for the board images",
+            PACKAGES.join(" ")
+        );
         // Update first: with stale package lists apt installs an old rustc-web.
         apt(&["update", "-q"])?;
         let mut install = vec!["install", "-y", "--no-install-recommends"];
@@ -253,7 +254,7 @@ pub fn setup(root: &Path) -> Result<(), String> {
 
 /// Whether the embedded toolchain is there or can be installed here.
 fn available(root: &Path) -> bool {
-    is_root() || rust_version(root).is_ok_and(|min| missing(min).is_empty())
+    crate::is_root() || rust_version(root).is_ok_and(|min| missing(min).is_empty())
 }
 
 /// Where the images of `board` go: `target/embedded/<board><tag>.elf` (link image) and

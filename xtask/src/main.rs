@@ -61,10 +61,10 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Task::Setup { embedded, slurm } => setup::run(&root).and_then(|_| {
             if embedded {
-                embedded::setup(&root)?;
+                optional_setup("the Cortex-M toolchain", || embedded::setup(&root))?;
             }
             if slurm {
-                slurm::setup()?;
+                optional_setup("the one-node Slurm", slurm::setup)?;
             }
             Ok(())
         }),
@@ -95,6 +95,26 @@ fn main() -> ExitCode {
             eprintln!("xtask: error: {message}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Whether this process runs as root (installing Debian packages needs it).
+pub fn is_root() -> bool {
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+}
+
+/// `setup --embedded` or `--slurm`: as root a failure is an error; without root the part
+/// is skipped with the reason and the command that installs it, and the rest goes on.
+fn optional_setup(what: &str, setup: impl FnOnce() -> Result<(), String>) -> Result<(), String> {
+    match setup() {
+        Err(e) if !is_root() => {
+            eprintln!("xtask: setup: skipped {what} (needs root): {e}");
+            Ok(())
+        }
+        other => other,
     }
 }
 
@@ -345,85 +365,130 @@ fn print_summary(out: &Path, seconds: f64) -> Result<(), String> {
     Ok(())
 }
 
+/// Wall clock of each phase of `cargo xtask test`, printed at the end (also when a phase
+/// fails), so the slow parts are visible.
+struct Phases(Vec<(&'static str, std::time::Duration)>);
+
+impl Phases {
+    fn run(
+        &mut self,
+        name: &'static str,
+        phase: impl FnOnce() -> Result<(), String>,
+    ) -> Result<(), String> {
+        let start = std::time::Instant::now();
+        let result = phase();
+        self.0.push((name, start.elapsed()));
+        result
+    }
+
+    fn print(&self) {
+        let total: f64 = self.0.iter().map(|(_, d)| d.as_secs_f64()).sum();
+        println!("xtask: test phases (wall clock):");
+        for (name, d) in &self.0 {
+            println!("  {name:<44} {:>6.0} s", d.as_secs_f64());
+        }
+        println!("  {:<44} {total:>6.0} s", "total");
+    }
+}
+
 fn test(root: &Path) -> Result<(), String> {
-    cargo(root, &["fmt", "--all", "--", "--check"])?;
-    cargo(
-        root,
-        &[
-            "clippy",
-            "--workspace",
-            "--all-targets",
-            "--",
-            "-D",
-            "warnings",
-        ],
-    )?;
-    cargo(root, &["test", "--workspace"])?;
-    // policy-core as the int8 board image builds it: without the f32 engine.
-    cargo(
-        root,
-        &[
-            "test",
-            "-p",
-            "policy-core",
-            "--no-default-features",
-            "--test",
-            "precisions",
-        ],
-    )?;
-    // The C library without the f32 engine: f32 blobs refused by their own status code.
-    // (Its host C test, tests/c_host.rs, runs in `cargo test --workspace`: it builds the
-    // static library itself.)
-    cargo(
-        root,
-        &[
-            "test",
-            "-p",
-            "policy-core-ffi",
-            "--no-default-features",
-            "--test",
-            "precisions",
-        ],
-    )?;
+    let mut phases = Phases(Vec::new());
+    let result = test_phases(root, &mut phases);
+    phases.print();
+    result
+}
+
+fn test_phases(root: &Path, phases: &mut Phases) -> Result<(), String> {
+    phases.run("cargo fmt --check", || {
+        cargo(root, &["fmt", "--all", "--", "--check"])
+    })?;
+    phases.run("cargo clippy (workspace, all targets)", || {
+        cargo(
+            root,
+            &[
+                "clippy",
+                "--workspace",
+                "--all-targets",
+                "--",
+                "-D",
+                "warnings",
+            ],
+        )
+    })?;
+    phases.run("cargo test --workspace (with doc tests)", || {
+        cargo(root, &["test", "--workspace"])
+    })?;
+    phases.run("int8-only builds (policy-core, policy-core-ffi)", || {
+        // policy-core as the int8 board image builds it: without the f32 engine.
+        cargo(
+            root,
+            &[
+                "test",
+                "-p",
+                "policy-core",
+                "--no-default-features",
+                "--test",
+                "precisions",
+            ],
+        )?;
+        // The C library without the f32 engine: f32 blobs refused by their own status
+        // code. (Its host C test, tests/c_host.rs, runs in `cargo test --workspace`: it
+        // builds the static library itself.)
+        cargo(
+            root,
+            &[
+                "test",
+                "-p",
+                "policy-core-ffi",
+                "--no-default-features",
+                "--test",
+                "precisions",
+            ],
+        )
+    })?;
     // Builds that fail if policy-core's guarantees break: no reachable panic on the step
     // path (no-panic, needs fat LTO), none in a whole no_std firmware image, and the
     // footprint budgets (the bench exits non-zero when one is exceeded).
-    cargo_env(
-        root,
-        &[
-            "run",
-            "--quiet",
-            "-p",
-            "policy-core",
-            "--release",
-            "--features",
-            "check-no-panic",
-            "--example",
-            "no_panic",
-        ],
-        &[
-            ("CARGO_PROFILE_RELEASE_LTO", "fat"),
-            ("CARGO_PROFILE_RELEASE_CODEGEN_UNITS", "1"),
-        ],
-    )?;
-    cargo(
-        root,
-        &[
-            "build",
-            "--quiet",
-            "--release",
-            "--features",
-            "panic-never",
-            "--manifest-path",
-            "policy-core/examples/firmware/Cargo.toml",
-        ],
-    )?;
-    footprint(root)?;
-    embedded::test(root)?;
-    ffi_cortex_m(root)?;
-    slurm_sweep(root)?;
+    phases.run("no-panic proofs (fat LTO, firmware image)", || {
+        cargo_env(
+            root,
+            &[
+                "run",
+                "--quiet",
+                "-p",
+                "policy-core",
+                "--release",
+                "--features",
+                "check-no-panic",
+                "--example",
+                "no_panic",
+            ],
+            &[
+                ("CARGO_PROFILE_RELEASE_LTO", "fat"),
+                ("CARGO_PROFILE_RELEASE_CODEGEN_UNITS", "1"),
+            ],
+        )?;
+        cargo(
+            root,
+            &[
+                "build",
+                "--quiet",
+                "--release",
+                "--features",
+                "panic-never",
+                "--manifest-path",
+                "policy-core/examples/firmware/Cargo.toml",
+            ],
+        )
+    })?;
+    phases.run("footprint budgets", || footprint(root))?;
+    phases.run("Cortex-M images under QEMU", || embedded::test(root))?;
+    phases.run("policy-core-ffi for Cortex-M", || ffi_cortex_m(root))?;
+    phases.run("Slurm sweep (one-node Slurm)", || slurm_sweep(root))?;
     // The Python package, after every cargo test.
-    python::test(root)
+    phases.run("Python package (venv, maturin, pytest)", || {
+        python::test(root)
+    })
 }
 
 /// The C library for Cortex-M (`thumbv7em-none-eabihf`, int8-only too, and

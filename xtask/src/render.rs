@@ -39,7 +39,7 @@ fn install_missing_packages() {
         "apt-get update && apt-get install -y --no-install-recommends {}",
         missing.join(" ")
     );
-    if !is_root() {
+    if !crate::is_root() {
         println!(
             "xtask: setup: warning: offscreen rendering needs {}; install them with\n  sudo sh -c '{install}'",
             missing.join(" ")
@@ -137,13 +137,6 @@ fn missing_packages() -> Option<Vec<&'static str>> {
         })
     };
     Some(PACKAGES.into_iter().filter(|p| !installed(p)).collect())
-}
-
-fn is_root() -> bool {
-    Command::new("id")
-        .arg("-u")
-        .output()
-        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
 }
 
 /// The demo's GIF: three episodes of the demo's int8 blob at 480 × 360. A failure (no EGL

@@ -38,6 +38,12 @@ and add it to LD_LIBRARY_PATH; the Fetch model is still taken from the gymnasium
 
 /// Provisions `.deps/` under `root` and returns its path. A second run does no network work.
 pub fn run(root: &Path) -> Result<PathBuf, String> {
+    println!(
+        "xtask: setup: MuJoCo 3.17.0 and the Fetch model into .deps/ (from their pinned \
+         wheels, sha256-checked; every crate that simulates needs them), and the Debian EGL \
+         packages offscreen rendering needs (installed only as root; rendering alone needs \
+         them)"
+    );
     crate::render::ensure_offscreen();
     let deps = root.join(".deps");
     let stamp_text = format!("{}\n{}\n", MUJOCO_WHEEL.sha256, FETCH_WHEEL.sha256);

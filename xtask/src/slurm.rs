@@ -77,7 +77,7 @@ pub fn setup() -> Result<(), String> {
     let installed = ["sbatch", "slurmctld", "slurmd", "munged"]
         .iter()
         .all(|p| first_line("sh", &["-c", &format!("command -v {p}")]).is_some());
-    let is_root = first_line("id", &["-u"]).as_deref() == Some("0");
+    let is_root = crate::is_root();
     if !installed {
         if !is_root {
             return Err(format!(
@@ -85,6 +85,11 @@ pub fn setup() -> Result<(), String> {
                 PACKAGES.join(" ")
             ));
         }
+        println!(
+            "xtask: setup: installing {} (Debian packages) for the test of `trainer sweep \
+             --backend slurm`",
+            PACKAGES.join(" ")
+        );
         run("apt-get", &["update", "-q"])?;
         let mut install = vec!["install", "-y", "--no-install-recommends"];
         install.extend(PACKAGES);
