@@ -16,42 +16,7 @@ use crate::a3c::{A3cConfig, Reward};
 use crate::bc::BcConfig;
 use crate::run::RunConfig;
 
-/// Why a configuration could not be resolved; each names the key and its origin.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("cannot read the config file {}: {source}", path.display())]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{} is not valid TOML: {problem}", path.display())]
-    Syntax { path: PathBuf, problem: String },
-    #[error(
-        "unknown config key `{key}` in {origin} (the keys and their defaults: \
-         docs/configuration.md)"
-    )]
-    UnknownKey { key: String, origin: String },
-    #[error("`{key}` in {origin} is set by the command ({how}), not by a configuration")]
-    CommandOwned {
-        key: String,
-        origin: String,
-        how: &'static str,
-    },
-    #[error("`{key}` in {origin}: {problem}")]
-    Invalid {
-        key: String,
-        origin: String,
-        problem: String,
-    },
-    #[error("`--set {0}` is not KEY=VALUE (for example `--set a3c.gamma=0.9`)")]
-    SetSyntax(String),
-    #[error("`{key}` = {value} is out of range: it must be {expected}")]
-    OutOfRange {
-        key: &'static str,
-        value: f64,
-        expected: &'static str,
-    },
-}
+pub use crate::error::ConfigError;
 
 /// Keys the command decides, never a configuration: how many threads run (speed only),
 /// which stages run, where the behaviours come from, and the choreographer's copy of the

@@ -41,7 +41,7 @@ pub enum TrainError {
     Render(String),
     /// A seed sweep could not run or record its seeds.
     #[error(transparent)]
-    Sweep(#[from] crate::sweep::SweepError),
+    Sweep(#[from] SweepError),
     /// Some seeds of a sweep failed (each is recorded in sweep.md with its error).
     #[error("{failed} of {total} seeds failed (see sweep.md)")]
     SeedsFailed { failed: usize, total: usize },
@@ -68,7 +68,7 @@ pub enum TrainError {
     Usage(String),
     /// A configuration file, key or value the trainer cannot use.
     #[error(transparent)]
-    Config(#[from] crate::config::ConfigError),
+    Config(#[from] ConfigError),
     /// A worker thread (a choreographer rollout, an evaluation) panicked or poisoned
     /// shared state.
     #[error("a worker thread panicked")]
@@ -118,4 +118,74 @@ impl<T> From<std::sync::PoisonError<T>> for TrainError {
     fn from(_: std::sync::PoisonError<T>) -> Self {
         TrainError::WorkerPanicked
     }
+}
+
+/// Why a sweep could not run or could not write its reports (a failing seed is not one:
+/// it is recorded in its row).
+/// (Defined here, not in `sweep`, so that this module imports nothing it is imported by.)
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("--seeds `{0}`: expected A..B with A ≤ B (both included), e.g. 1..10")]
+    BadSeeds(String),
+    #[error("`{0}` is set by the sweep for each seed; remove it from the options after `--`")]
+    ReservedOption(String),
+    #[error("--jobs must be at least 1")]
+    NoJobs,
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Write(#[from] atomic_file::Error),
+    #[error("{}: {message}", path.display())]
+    Report { path: PathBuf, message: String },
+    #[error(
+        "{} was started with {earlier}, this sweep has {now}: its records would mix \
+         configurations; use another --run-dir, or --allow-mixed to go on anyway",
+        path.display()
+    )]
+    Mixed {
+        path: PathBuf,
+        earlier: String,
+        now: String,
+    },
+}
+
+/// Why a configuration could not be resolved; each names the key and its origin.
+/// (Defined here, not in `config`, so that this module imports nothing it is imported by.)
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read the config file {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{} is not valid TOML: {problem}", path.display())]
+    Syntax { path: PathBuf, problem: String },
+    #[error(
+        "unknown config key `{key}` in {origin} (the keys and their defaults: \
+         docs/configuration.md)"
+    )]
+    UnknownKey { key: String, origin: String },
+    #[error("`{key}` in {origin} is set by the command ({how}), not by a configuration")]
+    CommandOwned {
+        key: String,
+        origin: String,
+        how: &'static str,
+    },
+    #[error("`{key}` in {origin}: {problem}")]
+    Invalid {
+        key: String,
+        origin: String,
+        problem: String,
+    },
+    #[error("`--set {0}` is not KEY=VALUE (for example `--set a3c.gamma=0.9`)")]
+    SetSyntax(String),
+    #[error("`{key}` = {value} is out of range: it must be {expected}")]
+    OutOfRange {
+        key: &'static str,
+        value: f64,
+        expected: &'static str,
+    },
 }

@@ -115,36 +115,7 @@ pub const MANIFEST_FILE: &str = "sweep.json";
 /// Where each seed's expert-sequenced heads evaluation is written.
 pub const HEADS_FILE: &str = "heads-expert.json";
 
-/// Why a sweep could not run or could not write its reports (a failing seed is not one:
-/// it is recorded in its row).
-#[derive(Debug, thiserror::Error)]
-pub enum SweepError {
-    #[error("--seeds `{0}`: expected A..B with A ≤ B (both included), e.g. 1..10")]
-    BadSeeds(String),
-    #[error("`{0}` is set by the sweep for each seed; remove it from the options after `--`")]
-    ReservedOption(String),
-    #[error("--jobs must be at least 1")]
-    NoJobs,
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error(transparent)]
-    Write(#[from] atomic_file::Error),
-    #[error("{}: {message}", path.display())]
-    Report { path: PathBuf, message: String },
-    #[error(
-        "{} was started with {earlier}, this sweep has {now}: its records would mix \
-         configurations; use another --run-dir, or --allow-mixed to go on anyway",
-        path.display()
-    )]
-    Mixed {
-        path: PathBuf,
-        earlier: String,
-        now: String,
-    },
-}
+pub use crate::error::SweepError;
 
 /// Why one seed has no complete row (recorded in `sweep.csv`, the sweep goes on).
 #[derive(Debug, thiserror::Error)]
