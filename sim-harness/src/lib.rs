@@ -7,6 +7,7 @@
 //! which [`parity`] and the fault sweeps ([`faults`]) build on.
 
 pub mod conditions;
+pub mod controller;
 pub mod env;
 pub mod error;
 pub mod estimator;

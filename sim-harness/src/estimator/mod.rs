@@ -6,8 +6,8 @@
 pub use policy_core::estimator::{Estimator, EstimatorConfig, MAX_DELAY, STATE_BYTES, fold};
 
 use crate::conditions::Profile;
+use crate::controller::Controller;
 use crate::layout::{POLICY_ACTION_LEN, POLICY_INPUT_LEN};
-use crate::rollout::Controller;
 
 /// The estimator for a controller behind `profile`'s sensor, on a task that turns the
 /// gripper (`gripper_yaw`) or not, for a block of symmetry `yaw_period`.
