@@ -139,8 +139,12 @@ pub fn page(records: &Path) -> Result<String> {
     );
     for dir in dirs {
         let record = read_record(&dir)?;
-        let commits: std::collections::BTreeSet<&str> =
-            record.rows.iter().map(|r| r.commit.as_str()).collect();
+        let commits: std::collections::BTreeSet<&str> = record
+            .rows
+            .iter()
+            .map(|r| r.commit.as_str())
+            .filter(|c| !c.is_empty())
+            .collect();
         let _ = write!(
             md,
             "\n## {}\n\n`{}`, sweep started at commit `{}`; rows trained at {}.\n\
