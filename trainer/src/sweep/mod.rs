@@ -72,9 +72,8 @@ pub struct SweepConfig {
     pub exe: PathBuf,
     /// Go on with a sweep directory started with other options or at another commit.
     pub allow_mixed: bool,
-    /// The first this many seeds to ship are trained once more with `--threads 1` (into
-    /// `thread-check/`) as soon as they do, and their blobs compared byte for byte with
-    /// the sweep's.
+    /// The first this many seeds that shipped are trained once more with `--threads 1`
+    /// (into `thread-check/`), and their blobs compared byte for byte with the sweep's.
     pub thread_check: usize,
 }
 
@@ -250,9 +249,6 @@ pub fn sweep(config: &SweepConfig) -> Result<Vec<Row>, SweepError> {
     let seeds: Vec<u64> = config.seeds.seeds().collect();
     let rows = Mutex::new(seeds.iter().map(|&s| Row::pending(s)).collect::<Vec<_>>());
     let next = AtomicUsize::new(0);
-    // Thread checks are taken by the first seeds to ship, as soon as they do, so a sweep
-    // stopped early still has them.
-    let checks = AtomicUsize::new(0);
     let report_error: Mutex<Option<SweepError>> = Mutex::new(None);
     let progress = Progress::new(seeds.len());
     std::thread::scope(|scope| {
@@ -262,15 +258,7 @@ pub fn sweep(config: &SweepConfig) -> Result<Vec<Row>, SweepError> {
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(&seed) = seeds.get(i) else { break };
                     progress.started();
-                    let mut row = run_seed(config, seed, &commit);
-                    if row.f32_success.is_some()
-                        && checks.fetch_add(1, Ordering::SeqCst) < config.thread_check
-                    {
-                        match thread_check(config, seed) {
-                            Ok(identical) => row.threads_identical = Some(identical),
-                            Err(e) => row = row.failed(&e),
-                        }
-                    }
+                    let row = run_seed(config, seed, &commit);
                     progress.finished(&row);
                     let Ok(mut rows) = rows.lock() else { break };
                     rows[i] = row;
@@ -283,9 +271,21 @@ pub fn sweep(config: &SweepConfig) -> Result<Vec<Row>, SweepError> {
             });
         }
     });
-    let rows = rows.into_inner().unwrap_or_default();
+    let mut rows = rows.into_inner().unwrap_or_default();
     if let Some(e) = report_error.into_inner().ok().flatten() {
         return Err(e);
+    }
+    let shipped: Vec<usize> = (0..rows.len())
+        .filter(|&i| rows[i].f32_success.is_some())
+        .take(config.thread_check)
+        .collect();
+    for i in shipped {
+        let seed = rows[i].seed;
+        match thread_check(config, seed) {
+            Ok(identical) => rows[i].threads_identical = Some(identical),
+            Err(e) => rows[i] = rows[i].clone().failed(&e),
+        }
+        write_reports(&config.out, &rows)?;
     }
     write_reports(&config.out, &rows)?;
     Ok(rows)
