@@ -56,25 +56,8 @@ fn sweep_with(out: &Path, seeds: &str, jobs: &str, trainer_args: &[&str]) -> std
 }
 
 /// sweep.csv as (header → value) maps, one per record.
-fn records(out: &Path) -> Vec<std::collections::HashMap<String, String>> {
-    let mut reader = csv::Reader::from_path(out.join("sweep.csv")).expect("sweep.csv");
-    let header: Vec<String> = reader
-        .headers()
-        .expect("header")
-        .iter()
-        .map(str::to_string)
-        .collect();
-    reader
-        .records()
-        .map(|r| {
-            let r = r.expect("record");
-            header
-                .iter()
-                .cloned()
-                .zip(r.iter().map(str::to_string))
-                .collect()
-        })
-        .collect()
+fn records(out: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
+    common::sweep_records(&out.join("sweep.csv"))
 }
 
 fn read(path: &Path) -> Vec<u8> {

@@ -23,9 +23,8 @@ pub fn summary_without_times(dir: &Path) -> serde_json::Value {
     json
 }
 
-/// sweep.csv's records without what depends on when and how a seed ran (its wall clocks
-/// and whether this invocation trained or found it), one map per row.
-pub fn sweep_records_without_times(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
+/// sweep.csv as (header → value) maps, one per record.
+pub fn sweep_records(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
     let mut reader =
         csv::Reader::from_path(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let header: Vec<String> = reader
@@ -42,10 +41,18 @@ pub fn sweep_records_without_times(path: &Path) -> Vec<std::collections::BTreeMa
                 .iter()
                 .cloned()
                 .zip(record.iter().map(str::to_owned))
-                .filter(|(k, _)| {
-                    !["action", "wall_clock_s", "train_wall_clock_s"].contains(&k.as_str())
-                })
                 .collect()
         })
         .collect()
+}
+
+/// sweep.csv's records without what depends on when and how a seed ran (its wall clocks
+/// and whether this invocation trained or found it), one map per row.
+pub fn sweep_records_without_times(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
+    let timing = ["action", "wall_clock_s", "train_wall_clock_s"];
+    let mut records = sweep_records(path);
+    for record in &mut records {
+        record.retain(|k, _| !timing.contains(&k.as_str()));
+    }
+    records
 }
