@@ -364,6 +364,7 @@ impl RunConfig {
         let weights = [
             ("a3c.entropy_coef", self.a3c.entropy_coef),
             ("a3c.self_imitation", self.a3c.self_imitation),
+            ("a3c.expert_guidance", self.a3c.expert_guidance),
             ("a3c.wrong_choice_penalty", self.a3c.wrong_choice_penalty),
             ("a3c.value_coef", self.a3c.value_coef),
             ("a3c.learning_rate", self.a3c.learning_rate),

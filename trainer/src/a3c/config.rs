@@ -150,6 +150,15 @@ pub struct A3cConfig {
     /// ([`A3cConfig::knock_gate`]). Configurations written before it existed read as 0.95.
     #[serde(default = "knock_gate_default")]
     pub knock_threshold: f64,
+    /// Weight of the expert's guidance: a cross-entropy toward the behaviour the expert's
+    /// phase logic names on each decision's true state, added to the actor-critic loss on
+    /// the arbiter's own episodes (DAgger's labels on the states the arbiter visits; 0:
+    /// off). The heads are cloned from the same expert; without its labels the arbiter
+    /// meets rare states (a block slipping out in retract) too seldom for the reward alone
+    /// to teach it to re-select grasp there. Configurations written before it existed
+    /// read as 0.
+    #[serde(default)]
+    pub expert_guidance: f64,
 }
 
 fn constant_lr() -> f64 {
@@ -199,6 +208,7 @@ impl Default for A3cConfig {
             self_imitation_buffer: 64,
             knock_share: 0.0,
             knock_threshold: knock_gate_default(),
+            expert_guidance: 1.0,
         }
     }
 }
@@ -325,6 +335,8 @@ impl A3cConfig {
                 self_imitation: 1.0,
                 budget: 2800,
                 run_budget: Some(3000),
+                // The sparse condition learns from success alone, as the paper's does.
+                expert_guidance: 0.0,
                 ..A3cConfig::default()
             },
         }

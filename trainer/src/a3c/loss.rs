@@ -142,7 +142,8 @@ impl Targets {
 }
 
 /// The loss of decisions `start..end` replayed from the (detached) LSTM state (h, c)
-/// through the LSTM: policy gradient − entropy bonus + value regression.
+/// through the LSTM: policy gradient − entropy bonus + value regression (+ the expert's
+/// guidance, [`A3cConfig::expert_guidance`]).
 pub(super) struct SegmentStep {
     pub loss: f32,
     pub grads: GradStore,
@@ -189,9 +190,13 @@ pub(super) fn segment_step(
     let entropy = log_probs.exp()?.mul(&log_probs)?.sum(1)?.neg()?;
     let policy_loss = chosen.mul(&seg_adv)?.neg()?.mean_all()?;
     let value_loss = values.sub(&seg_ret)?.sqr()?.mean_all()?;
-    let loss = policy_loss
+    let mut loss = policy_loss
         .add(&(value_loss * config.value_coef)?)?
         .sub(&(entropy.mean_all()? * config.entropy_coef)?)?;
+    if config.expert_guidance > 0.0 {
+        let labelled = chosen_log_probs(&log_probs, &traj.labels[start..end])?;
+        loss = loss.sub(&(labelled.mean_all()? * config.expert_guidance)?)?;
+    }
     Ok(SegmentStep {
         loss: loss.to_scalar::<f32>()?,
         grads: arbiter_grads(model, &loss, config.grad_clip)?,
@@ -247,6 +252,78 @@ mod tests {
         // Kept choice: 0.5 + 0.5·0.6 = 0.8; a fresh one: 0.5·0.2 = 0.1.
         assert!((got[0] - 0.8f32.ln()).abs() < 1e-6, "{got:?}");
         assert!((got[1] - 0.1f32.ln()).abs() < 1e-6, "{got:?}");
+    }
+
+    /// The arbiter's mean probability of `row` over `traj`'s decisions.
+    fn mean_probability(model: &Model, traj: &Trajectory, row: usize) -> f32 {
+        let features = model
+            .features(&model::batch_tensor(&traj.inputs).expect("batch"))
+            .expect("features");
+        let (h0, c0) = Model::zero_state().expect("state");
+        let (hs, _, _) = lstm_sequence(model, &features, &h0, &c0).expect("lstm");
+        let (logits, _) = model.actor_critic(&hs).expect("actor");
+        let probs = candle_nn::ops::softmax(&logits, D::Minus1).expect("softmax");
+        let column = probs.narrow(1, row, 1).expect("row");
+        column
+            .mean_all()
+            .and_then(|m| m.to_scalar::<f32>())
+            .expect("mean")
+    }
+
+    #[test]
+    fn the_expert_guidance_moves_the_arbiter_toward_the_labels() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let inputs: Vec<[f32; 28]> = (0..10)
+            .map(|_| std::array::from_fn(|_| rng.random_range(-1.0f32..1.0)))
+            .collect();
+        // Choices the labels disagree with, and no reward: what the actor-critic terms
+        // do to the labels' probability (no entropy bonus, no critic weight) is noise.
+        let traj = Trajectory {
+            persistence: 0.0,
+            admissible: 0,
+            greedy: 0,
+            inputs,
+            choices: vec![0; 10],
+            labels: vec![2; 10],
+            repeats: vec![false; 10],
+            rewards: vec![0.0; 10],
+            success: false,
+        };
+        let train = |guidance: f64| {
+            let mut init = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            let model = Model::new(&mut init, &[0.0; 28], &[1.0; 28]).expect("model");
+            let config = A3cConfig {
+                entropy_coef: 0.0,
+                value_coef: 0.0,
+                expert_guidance: guidance,
+                segment: 10,
+                ..A3cConfig::default()
+            };
+            let before = mean_probability(&model, &traj, 2);
+            let params = candle_nn::ParamsAdamW {
+                lr: 1e-2,
+                ..Default::default()
+            };
+            let mut adam =
+                crate::optim::ResumableAdamW::new(model.part_vars(Part::Arbiter), params)
+                    .expect("optimiser");
+            for _ in 0..30 {
+                let targets = Targets::new(&model, &config, &traj).expect("targets");
+                let (h, c) = Model::zero_state().expect("state");
+                let step =
+                    segment_step(&model, &config, &traj, &targets, (0, 10), &h, &c).expect("step");
+                adam.step(&step.grads).expect("update");
+            }
+            (before, mean_probability(&model, &traj, 2))
+        };
+        let (before, guided) = train(1.0);
+        let (same_start, unguided) = train(0.0);
+        assert_eq!(before, same_start);
+        assert!(
+            guided > 0.7 && unguided < before,
+            "label probability {before}: guided {guided}, unguided {unguided}"
+        );
     }
 
     #[test]

@@ -28,6 +28,9 @@ pub(super) struct Trajectory {
     pub greedy: usize,
     pub inputs: Vec<Input>,
     pub choices: Vec<usize>,
+    /// The behaviour the expert's phase logic names at each decision, on the state the
+    /// precondition judges ([`A3cConfig::precondition_from`]): the guidance's labels.
+    pub labels: Vec<usize>,
     /// Whether each choice could have come from persistence (it repeats the previous one).
     pub repeats: Vec<bool>,
     pub rewards: Vec<f64>,
@@ -58,9 +61,17 @@ fn sample_categorical(probs: &[f32], rng: &mut ChaCha8Rng) -> Result<usize> {
     Ok(choice.sample(rng))
 }
 
-/// Whether choosing `behaviour` was admissible (its precondition holds on the state
-/// [`A3cConfig::precondition_from`] names: `sensed` or `truth`), and the decision's
-/// immediate reward: the dense condition's penalty when it was not.
+/// The state a decision is judged on: the one [`A3cConfig::precondition_from`] names.
+fn judged<'a>(config: &A3cConfig, sensed: &'a Input, truth: &'a Input) -> &'a Input {
+    match config.precondition_from {
+        PreconditionFrom::TrueState => truth,
+        PreconditionFrom::Sensed => sensed,
+    }
+}
+
+/// Whether choosing `behaviour` was admissible (its precondition holds on the judged
+/// state), and the decision's immediate reward: the dense condition's penalty when it
+/// was not.
 fn choice_penalty(
     config: &A3cConfig,
     expert: &Expert,
@@ -68,11 +79,7 @@ fn choice_penalty(
     sensed: &Input,
     truth: &Input,
 ) -> (bool, f64) {
-    let judged = match config.precondition_from {
-        PreconditionFrom::TrueState => truth,
-        PreconditionFrom::Sensed => sensed,
-    };
-    let admissible = expert.precondition(behaviour, judged);
+    let admissible = expert.precondition(behaviour, judged(config, sensed, truth));
     let penalty = match config.reward {
         Reward::Dense if !admissible => -config.wrong_choice_penalty,
         _ => 0.0,
@@ -110,8 +117,10 @@ impl Choreographer<'_> {
         let (admissible, penalty) =
             choice_penalty(self.config, self.expert, behaviour, input, &self.truth);
         self.traj.admissible += usize::from(admissible);
+        let label = self.expert.phase(judged(self.config, input, &self.truth));
         self.traj.inputs.push(*input);
         self.traj.choices.push(choice);
+        self.traj.labels.push(label.index());
         self.traj.rewards.push(penalty);
         self.active = Some(behaviour);
         self.h = h2;
@@ -190,6 +199,7 @@ pub(super) fn rollout(
             greedy: 0,
             inputs: Vec::new(),
             choices: Vec::new(),
+            labels: Vec::new(),
             repeats: Vec::new(),
             rewards: Vec::new(),
             success: false,
