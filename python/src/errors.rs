@@ -54,7 +54,15 @@ fn sim_with(e: SimError, prefix: String) -> PyErr {
 pub fn render(e: RenderError) -> PyErr {
     match e {
         RenderError::Unavailable(_) => RenderUnavailableError::new_err(e.to_string()),
-        RenderError::Invalid(_) => PyValueError::new_err(e.to_string()),
+        RenderError::FrameSize { .. }
+        | RenderError::GifTooLarge { .. }
+        | RenderError::NoDirectoryName(_)
+        | RenderError::NoEpisodes
+        | RenderError::MissingOption { .. }
+        | RenderError::BadBlob { .. }
+        | RenderError::BadBlobBytes(_)
+        | RenderError::BehavioursNeedExpert { .. }
+        | RenderError::Conditions(_) => PyValueError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(e.to_string()),
     }
 }

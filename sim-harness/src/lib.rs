@@ -27,5 +27,5 @@ pub mod seeds;
 pub mod stats;
 
 pub use env::{FetchEnv, InitialConditions, Observation, RewardKind, SimFault, Step, Task};
-pub use error::{RunError, SimError};
+pub use error::{BlobRole, RunError, SimError};
 pub use scene::{Object, Scene};

@@ -181,20 +181,29 @@ struct RunArgs {
     conditions: sim_harness::conditions::ConditionArgs,
 }
 
+/// The options of [`RunArgs`] as typed values.
+struct Parsed {
+    controller: ControllerSpec,
+    task: Task,
+    object: Object,
+    conditions: sim_harness::rollout::Conditions,
+}
+
 impl RunArgs {
-    /// The controller (`default` unless given), the task and the loaded scene.
-    fn open(&self, default: &str) -> Result<(ControllerSpec, Task, Scene), RunError> {
+    /// The controller (`default` unless given), the task, the object and the conditions of
+    /// `--profile` and `--perturb`: every option, parsed before a file is read or the scene
+    /// loaded.
+    fn parse(&self, default: &str) -> Result<Parsed, RunError> {
         let controller = self.controller.as_deref().unwrap_or(default).parse()?;
         let task: Task = self.task.parse()?;
         let object: Object = self.object.parse()?;
-        Ok((controller, task, Scene::load(object)?))
-    }
-
-    /// The conditions of `--profile` and `--perturb` for the scene's object.
-    fn conditions(&self, scene: &Scene) -> Result<sim_harness::rollout::Conditions, RunError> {
-        self.conditions
-            .conditions(scene.object())
-            .map_err(|e| RunError::Invalid(e.to_string()))
+        let conditions = self.conditions.conditions(object)?;
+        Ok(Parsed {
+            controller,
+            task,
+            object,
+            conditions,
+        })
     }
 
     fn link(&self) -> LinkOptions {
@@ -207,9 +216,14 @@ impl RunArgs {
 
 fn parity_cmd(args: ParityArgs) -> Result<ExitCode, RunError> {
     let (run, seed, out) = (&args.run, args.seed, &args.out);
+    let Parsed {
+        controller,
+        task,
+        object,
+        conditions,
+    } = run.parse("inproc")?;
     let (candidate, reference) = (read_blob(&args.blob)?, read_blob(&args.reference)?);
-    let (controller, task, scene) = run.open("inproc")?;
-    let conditions = run.conditions(&scene)?;
+    let scene = Scene::load(object)?;
     let cfg = ParityConfig {
         candidate: &candidate,
         reference: &reference,
@@ -225,8 +239,7 @@ fn parity_cmd(args: ParityArgs) -> Result<ExitCode, RunError> {
         },
     };
     let report = parity::run(&cfg, seed, &harness_episode_seeds(seed, args.episodes))?;
-    let json =
-        serde_json::to_string_pretty(&report).map_err(|e| RunError::Invalid(e.to_string()))?;
+    let json = serde_json::to_string_pretty(&report)?;
     atomic_file::write(out, (json + "\n").as_bytes())?;
     eprintln!(
         "parity: {} episodes ({}, {}), reference {:.1} %, candidate {:.1} % ({:+.2} pp), agreement {:.4}, \
@@ -255,9 +268,14 @@ fn parity_cmd(args: ParityArgs) -> Result<ExitCode, RunError> {
 
 fn faults_cmd(args: FaultsArgs) -> Result<ExitCode, RunError> {
     let run = &args.run;
+    let Parsed {
+        controller,
+        task,
+        object,
+        conditions,
+    } = run.parse("loopback")?;
     let blob = read_blob(&args.blob)?;
-    let (controller, task, scene) = run.open("loopback")?;
-    let conditions = run.conditions(&scene)?;
+    let scene = Scene::load(object)?;
     let cfg = RunConfig {
         scene: &scene,
         task,
@@ -293,14 +311,13 @@ fn faults_cmd(args: FaultsArgs) -> Result<ExitCode, RunError> {
 }
 
 fn conditions_cmd(args: ConditionsArgs) -> Result<ExitCode, RunError> {
-    use sim_harness::conditions::{Perturbation, Profile};
+    use sim_harness::conditions::{ConditionArgsError, Perturbation, Profile};
     use sim_harness::rollout::{Conditions, PolicyController, Sequencing, run_episodes_in};
-    let invalid = |e: &dyn std::fmt::Display| RunError::Invalid(e.to_string());
-    let perturbation: Perturbation = args.perturb.parse().map_err(|e| invalid(&e))?;
+    let perturbation: Perturbation = args.perturb.parse().map_err(ConditionArgsError::from)?;
     let profiles = args
         .profile
         .iter()
-        .map(|name| Profile::named(name).map_err(|e| invalid(&e)))
+        .map(|name| Profile::named(name).map_err(ConditionArgsError::from))
         .collect::<Result<Vec<_>, _>>()?;
     let (task, object): (Task, Object) = (args.task.parse()?, args.object.parse()?);
     let blob = read_blob(&args.blob)?;
@@ -345,7 +362,7 @@ fn conditions_cmd(args: ConditionsArgs) -> Result<ExitCode, RunError> {
         );
         rows.push(row);
     }
-    let json = serde_json::to_string_pretty(&rows).map_err(|e| invalid(&e))?;
+    let json = serde_json::to_string_pretty(&rows)?;
     atomic_file::write(&args.out, (json + "\n").as_bytes())?;
     Ok(ExitCode::SUCCESS)
 }

@@ -16,7 +16,7 @@ use policy_core::{Policy, Precision};
 use serde::Serialize;
 
 use crate::conditions::{Perturbation, Profile};
-use crate::error::RunError;
+use crate::error::{BlobRole, RunError};
 use crate::layout::{GRIP_POS, POLICY_ACTION_LEN};
 use crate::link::{ControllerSpec, LinkOptions, LinkStats};
 use crate::linked::{Faults, Run, RunConfig, Trace, in_chunks, link_threads, run_linked};
@@ -136,23 +136,27 @@ pub struct ParityConfig<'a> {
 /// Runs reference and candidate on `seeds` and compares them.
 ///
 /// # Errors
-/// The reference is not an f32 blob, the blobs are of different kinds, or a run failed.
+/// [`RunError::ParityBlob`] for a blob policy-core refuses, [`RunError::ReferenceNotF32`],
+/// [`RunError::ReferenceCandidateMismatch`] for blobs of different kinds, or a run's error.
 pub fn run(cfg: &ParityConfig<'_>, seed: u64, seeds: &[u64]) -> Result<ParityReport, RunError> {
-    let reference = Policy::from_blob(cfg.reference)
-        .map_err(|e| RunError::Invalid(format!("reference: {e}")))?;
-    let candidate = Policy::from_blob(cfg.candidate)
-        .map_err(|e| RunError::Invalid(format!("candidate: {e}")))?;
+    let reference = Policy::from_blob(cfg.reference).map_err(|source| RunError::ParityBlob {
+        role: BlobRole::Reference,
+        source,
+    })?;
+    let candidate = Policy::from_blob(cfg.candidate).map_err(|source| RunError::ParityBlob {
+        role: BlobRole::Candidate,
+        source,
+    })?;
     if reference.precision() != Precision::F32 {
-        return Err(RunError::Invalid(
-            "the reference must be an f32 blob (policy-core's float path)".into(),
-        ));
+        return Err(RunError::ReferenceNotF32 {
+            precision: reference.precision(),
+        });
     }
     if reference.kind() != candidate.kind() {
-        return Err(RunError::Invalid(format!(
-            "reference is a {} model, candidate a {} model",
-            reference.kind().name(),
-            candidate.kind().name()
-        )));
+        return Err(RunError::ReferenceCandidateMismatch {
+            reference: reference.kind(),
+            candidate: candidate.kind(),
+        });
     }
     let run_cfg = |blob, controller| RunConfig {
         scene: cfg.scene,

@@ -253,7 +253,20 @@ fn drops_and_corruption_need_a_framed_controller() {
         threads: 1,
     };
     let err = linked::run_linked(&cfg, &[1]).err();
-    assert!(matches!(err, Some(RunError::Invalid(_))), "{err:?}");
+    assert!(
+        matches!(
+            &err,
+            Some(RunError::FaultsNeedFramedController {
+                controller: ControllerSpec::Inproc
+            })
+        ),
+        "{err:?}"
+    );
+    let message = err.map(|e| e.to_string()).unwrap_or_default();
+    assert!(
+        message.contains("need a framed controller") && message.contains("not `inproc`"),
+        "{message}"
+    );
 }
 
 #[test]

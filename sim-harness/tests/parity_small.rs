@@ -1,10 +1,10 @@
 //! Parity on small random-weight models: a model against itself is perfect, int8 over the
 //! in-process firmware equals int8 in process, and bad inputs are refused.
 
-use policy_core::{ModelKind, Precision};
+use policy_core::{BlobError, ModelKind, Precision};
 use sim_harness::link::{ControllerSpec, LinkOptions};
 use sim_harness::parity::{self, ParityConfig, ParityReport, Thresholds};
-use sim_harness::{Object, Task};
+use sim_harness::{BlobRole, Object, RunError, Task};
 
 use sim_harness::rollout::Conditions;
 
@@ -19,7 +19,7 @@ fn report(
     reference: &[u8],
     controller: &ControllerSpec,
     n: usize,
-) -> Result<ParityReport, sim_harness::RunError> {
+) -> Result<ParityReport, RunError> {
     let cfg = ParityConfig {
         scene: common::scene(Object::Cube),
         task: Task::Rotated,
@@ -130,7 +130,62 @@ fn thresholds_decide_pass_and_fail() {
 #[test]
 fn the_reference_must_be_f32_and_of_the_same_kind() {
     let i8 = blob(ModelKind::Deployed, Precision::Int8);
-    assert!(report(&i8, &i8, &ControllerSpec::Inproc, 1).is_err());
+    let err = report(&i8, &i8, &ControllerSpec::Inproc, 1).err();
+    assert!(
+        matches!(
+            err,
+            Some(RunError::ReferenceNotF32 {
+                precision: Precision::Int8
+            })
+        ),
+        "{err:?}"
+    );
     let e2e = blob(ModelKind::EndToEnd, Precision::F32);
-    assert!(report(&i8, &e2e, &ControllerSpec::Inproc, 1).is_err());
+    let err = report(&i8, &e2e, &ControllerSpec::Inproc, 1).err();
+    assert!(
+        matches!(
+            err,
+            Some(RunError::ReferenceCandidateMismatch {
+                reference: ModelKind::EndToEnd,
+                candidate: ModelKind::Deployed
+            })
+        ),
+        "{err:?}"
+    );
+    let message = err.map(|e| e.to_string()).unwrap_or_default();
+    assert!(
+        message
+            .contains("the reference is a `end_to_end` model and the candidate a `deployed` model"),
+        "{message}"
+    );
+}
+
+#[test]
+fn a_blob_policy_core_refuses_is_named_by_its_role() {
+    let f32 = blob(ModelKind::Deployed, Precision::F32);
+    let garbage = b"not a policy blob".as_slice();
+    let err = report(&f32, garbage, &ControllerSpec::Inproc, 1).err();
+    assert!(
+        matches!(
+            err,
+            Some(RunError::ParityBlob {
+                role: BlobRole::Reference,
+                source: BlobError::BadMagic
+            })
+        ),
+        "{err:?}"
+    );
+    let err = report(garbage, &f32, &ControllerSpec::Inproc, 1).err();
+    assert!(
+        matches!(
+            err,
+            Some(RunError::ParityBlob {
+                role: BlobRole::Candidate,
+                ..
+            })
+        ),
+        "{err:?}"
+    );
+    let message = err.map(|e| e.to_string()).unwrap_or_default();
+    assert!(message.starts_with("the candidate blob "), "{message}");
 }

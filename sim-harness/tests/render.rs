@@ -309,3 +309,26 @@ fn tiny_options() -> RenderOptions {
         title: String::new(),
     }
 }
+
+#[test]
+fn no_episodes_is_a_typed_error_and_writes_nothing() {
+    let scene = Scene::load(Object::Cube).expect("scene");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("r.gif");
+    let policy = Policy::from_blob(BLOB).expect("blob");
+    let mut controller = Sequenced::new(policy, Sequencing::Arbiter);
+    let err = render_episodes(
+        &scene,
+        Task::Rotated,
+        &[],
+        &mut controller,
+        &out,
+        &tiny_options(),
+    )
+    .err();
+    assert!(
+        matches!(err, Some(sim_harness::render::RenderError::NoEpisodes)),
+        "{err:?}"
+    );
+    assert_eq!(std::fs::read_dir(dir.path()).expect("dir").count(), 0);
+}

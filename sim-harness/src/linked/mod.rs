@@ -117,13 +117,13 @@ struct Part {
 ///
 /// # Errors
 /// Opening a link, a link failure during an episode (a dead peer is an error, not a
-/// fault), drops or corruption asked of `inproc`, or a simulator error.
+/// fault), [`RunError::FaultsNeedFramedController`] for drops or corruption asked of
+/// `inproc`, or a simulator error.
 pub fn run_linked(cfg: &RunConfig<'_>, seeds: &[u64]) -> Result<Run, RunError> {
     if cfg.faults.needs_frames() && !cfg.controller.is_framed() {
-        return Err(RunError::Invalid(
-            "dropped or corrupted frames need a framed controller (loopback, exec:, serial:)"
-                .into(),
-        ));
+        return Err(RunError::FaultsNeedFramedController {
+            controller: cfg.controller.clone(),
+        });
     }
     let link_opts = LinkOptions {
         drop_prob: cfg.faults.drop_prob,

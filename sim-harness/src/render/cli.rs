@@ -55,41 +55,42 @@ pub fn run(args: &RenderArgs) -> ExitCode {
     }
 }
 
+/// Parses and checks every option, and the blob, before the scene is loaded.
 fn render(args: &RenderArgs) -> Result<(), RenderError> {
     let task: Task = args.task.parse()?;
     let object: Object = args.object.parse()?;
-    let conditions = args
-        .conditions
-        .conditions(object)
-        .map_err(|e| RenderError::Invalid(e.to_string()))?;
-    let scene = Scene::load(object)?;
+    let conditions = args.conditions.conditions(object)?;
     if args.check {
-        view::probe(&scene)?;
+        view::probe(&Scene::load(object)?)?;
         eprintln!("render: offscreen rendering works");
         return Ok(());
     }
-    let (Some(blob_path), Some(out)) = (&args.blob, &args.out) else {
-        return Err(RenderError::Invalid("give --blob and --out".into()));
-    };
+    let blob_path = args
+        .blob
+        .as_ref()
+        .ok_or(RenderError::MissingOption { option: "--blob" })?;
+    let out = args
+        .out
+        .as_ref()
+        .ok_or(RenderError::MissingOption { option: "--out" })?;
     let bytes = std::fs::read(blob_path).map_err(|source| RenderError::Io {
         path: blob_path.clone(),
         source,
     })?;
-    let policy = Policy::from_blob(&bytes).map_err(|e| {
-        RenderError::Invalid(format!("{} is not a policy blob: {e}", blob_path.display()))
+    let policy = Policy::from_blob(&bytes).map_err(|source| RenderError::BadBlob {
+        path: blob_path.clone(),
+        source,
     })?;
     let sequencing = match policy.kind() {
         ModelKind::Deployed => Sequencing::Arbiter,
         ModelKind::EndToEnd => Sequencing::Head(Head::EndToEnd),
         ModelKind::Behaviours => {
-            return Err(RenderError::Invalid(format!(
-                "{} holds behaviours without an arbiter; they need the expert's phase logic: \
-                 `trainer eval --blob {} --sequencing expert --render F.gif`",
-                blob_path.display(),
-                blob_path.display()
-            )));
+            return Err(RenderError::BehavioursNeedExpert {
+                path: blob_path.clone(),
+            });
         }
     };
+    let scene = Scene::load(object)?;
     let options = RenderOptions {
         width: args.width,
         height: args.height,
@@ -126,5 +127,100 @@ fn title(blob: &std::path::Path, conditions: &crate::rollout::Conditions) -> Str
             conditions.profile.name,
             perturbation.name()
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::conditions::{ConditionArgsError, UnknownProfile};
+
+    const BLOBS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../policy-core/tests/data");
+
+    /// Options naming `blob` and `out`, everything else at its default.
+    fn args(blob: Option<PathBuf>, out: Option<PathBuf>) -> RenderArgs {
+        RenderArgs {
+            blob,
+            task: "rotated".into(),
+            object: "cube".into(),
+            seed: 0,
+            episodes: 1,
+            width: view::MAX_WIDTH,
+            height: view::MAX_HEIGHT,
+            out,
+            check: false,
+            conditions: ConditionArgs::default(),
+        }
+    }
+
+    #[test]
+    fn a_missing_blob_or_out_is_named() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let out = dir.path().join("a.gif");
+        let err = render(&args(None, Some(out))).err();
+        assert!(
+            matches!(err, Some(RenderError::MissingOption { option: "--blob" })),
+            "{err:?}"
+        );
+        let blob = PathBuf::from(BLOBS).join("deployed-int8.blob");
+        let err = render(&args(Some(blob), None)).err();
+        assert!(
+            matches!(err, Some(RenderError::MissingOption { option: "--out" })),
+            "{err:?}"
+        );
+        let message = err.map(|e| e.to_string()).unwrap_or_default();
+        assert!(message.starts_with("--out is missing"), "{message}");
+        assert!(!dir.path().join("a.gif").exists());
+    }
+
+    #[test]
+    fn a_file_that_is_not_a_blob_is_refused_with_its_path() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let blob = dir.path().join("noise.blob");
+        std::fs::write(&blob, b"not a policy blob").expect("write");
+        let err = render(&args(Some(blob.clone()), Some(dir.path().join("a.gif")))).err();
+        assert!(
+            matches!(
+                &err,
+                Some(RenderError::BadBlob {
+                    path,
+                    source: policy_core::BlobError::BadMagic
+                }) if *path == blob
+            ),
+            "{err:?}"
+        );
+        let message = err.map(|e| e.to_string()).unwrap_or_default();
+        assert!(
+            message.contains("noise.blob is not a policy blob"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn behaviours_without_an_arbiter_point_at_the_trainer() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let blob = PathBuf::from(BLOBS).join("behaviours-int8.blob");
+        let err = render(&args(Some(blob.clone()), Some(dir.path().join("a.gif")))).err();
+        assert!(
+            matches!(&err, Some(RenderError::BehavioursNeedExpert { path }) if *path == blob),
+            "{err:?}"
+        );
+        let message = err.map(|e| e.to_string()).unwrap_or_default();
+        assert!(message.contains("--sequencing expert"), "{message}");
+    }
+
+    #[test]
+    fn an_unknown_profile_is_refused_before_anything_is_read() {
+        let mut bad = args(None, None);
+        bad.conditions.profile = "noisy".into();
+        let err = render(&bad).err();
+        assert!(
+            matches!(
+                &err,
+                Some(RenderError::Conditions(ConditionArgsError::Profile(UnknownProfile(name))))
+                    if name == "noisy"
+            ),
+            "{err:?}"
+        );
     }
 }

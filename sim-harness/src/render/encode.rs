@@ -53,7 +53,8 @@ pub trait FrameSink {
 /// on PATH, a PNG directory that is absent or empty) so a run fails before it renders.
 ///
 /// # Errors
-/// [`RenderError::FfmpegMissing`], [`RenderError::OutputExists`], or an I/O error.
+/// [`RenderError::FfmpegMissing`], [`RenderError::OutputExists`],
+/// [`RenderError::NoDirectoryName`], [`RenderError::GifTooLarge`], or an I/O error.
 pub fn open(path: &Path, width: usize, height: usize) -> Result<Box<dyn FrameSink>, RenderError> {
     Ok(match Format::of(path) {
         Format::Gif => Box::new(GifSink::new(path, width, height)?),
@@ -97,9 +98,7 @@ pub struct GifSink {
 impl GifSink {
     fn new(path: &Path, width: usize, height: usize) -> Result<GifSink, RenderError> {
         if width > usize::from(u16::MAX) || height > usize::from(u16::MAX) {
-            return Err(RenderError::Invalid(format!(
-                "{width}x{height} is too large for a GIF"
-            )));
+            return Err(RenderError::GifTooLarge { width, height });
         }
         Ok(GifSink {
             path: path.to_path_buf(),
@@ -286,9 +285,9 @@ impl PngDirSink {
         } else if path.exists() {
             return Err(RenderError::OutputExists(path.to_path_buf()));
         }
-        let name = path.file_name().ok_or_else(|| {
-            RenderError::Invalid(format!("{} names no directory", path.display()))
-        })?;
+        let name = path
+            .file_name()
+            .ok_or_else(|| RenderError::NoDirectoryName(path.to_path_buf()))?;
         let partial = path.with_file_name(format!(
             ".{}.partial-{}",
             name.to_string_lossy(),
@@ -434,5 +433,46 @@ impl Drop for Mp4Sink {
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_gif_side_beyond_16_bits_is_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("a.gif");
+        let err = open(&path, 70_000, 1).err();
+        assert!(
+            matches!(
+                err,
+                Some(RenderError::GifTooLarge {
+                    width: 70_000,
+                    height: 1
+                })
+            ),
+            "{err:?}"
+        );
+        assert!(!path.exists());
+    }
+
+    #[test]
+    fn a_path_without_a_file_name_names_no_directory() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("missing").join("..");
+        let err = open(&path, 8, 8).err();
+        assert!(
+            matches!(&err, Some(RenderError::NoDirectoryName(p)) if *p == path),
+            "{err:?}"
+        );
+        let message = err.map(|e| e.to_string()).unwrap_or_default();
+        assert!(
+            message.ends_with(
+                "names no directory; give a new directory for the PNG frames (or F.gif, F.mp4)"
+            ),
+            "{message}"
+        );
     }
 }

@@ -68,8 +68,49 @@ pub enum RenderError {
     },
     #[error("the replay of episode seed {seed} left the recorded rollout at step {step}")]
     ReplayDiverged { seed: u64, step: usize },
-    #[error("{0}")]
-    Invalid(String),
+    /// The frame size is outside what the offscreen buffer holds.
+    #[error(
+        "frame size {width}x{height}: each side must be 1..={max_width} x 1..={max_height} (the \
+         Fetch model's offscreen buffer)",
+        max_width = view::MAX_WIDTH,
+        max_height = view::MAX_HEIGHT
+    )]
+    FrameSize { width: usize, height: usize },
+    /// A GIF stores each side in 16 bits.
+    #[error(
+        "{width}x{height} is too large for a GIF (each side at most {max}); write an MP4 or \
+         PNG frames instead",
+        max = u16::MAX
+    )]
+    GifTooLarge { width: usize, height: usize },
+    /// The output path ends in no file name (`/`, `..`), so no directory of PNG frames can
+    /// be named after it.
+    #[error("{0} names no directory; give a new directory for the PNG frames (or F.gif, F.mp4)")]
+    NoDirectoryName(PathBuf),
+    /// The list of episode seeds is empty.
+    #[error("no episodes to render: the list of episode seeds is empty; ask for at least one")]
+    NoEpisodes,
+    /// A command-line option needed here was not given.
+    #[error("{option} is missing: rendering needs --blob and --out (only --check needs neither)")]
+    MissingOption { option: &'static str },
+    /// The file given as the policy blob is not one.
+    #[error("{path} is not a policy blob: {source}")]
+    BadBlob {
+        path: PathBuf,
+        source: policy_core::BlobError,
+    },
+    /// The policy blob handed over in memory is not one.
+    #[error("the policy blob is invalid: {0}")]
+    BadBlobBytes(policy_core::BlobError),
+    /// A blob of behaviours without an arbiter: only the trainer's expert can sequence them.
+    #[error(
+        "{path} holds behaviours without an arbiter; they need the expert's phase logic: \
+         `trainer eval --blob {path} --sequencing expert --render F.gif`"
+    )]
+    BehavioursNeedExpert { path: PathBuf },
+    /// `--profile` or `--perturb` names no known profile or perturbation.
+    #[error(transparent)]
+    Conditions(#[from] crate::conditions::ConditionArgsError),
     #[error(transparent)]
     Sim(#[from] SimError),
 }
@@ -172,7 +213,7 @@ pub fn render_episodes_in<N: Narrated + ?Sized>(
     conditions: &Conditions,
 ) -> Result<RenderReport, RenderError> {
     if seeds.is_empty() {
-        return Err(RenderError::Invalid("no episodes to render".into()));
+        return Err(RenderError::NoEpisodes);
     }
     let view = View::new(scene, options.width, options.height)?;
     let sink = encode::open(out, options.width, options.height)?;
@@ -307,7 +348,7 @@ pub fn failures_first(results: &[EpisodeResult], n: usize) -> Vec<u64> {
 /// trainer's `eval --render` calls this with the evaluation's results.
 ///
 /// # Errors
-/// As [`render_episodes`], and [`RenderError::Invalid`] for an invalid blob.
+/// As [`render_episodes`], and [`RenderError::BadBlobBytes`] for an invalid blob.
 #[allow(clippy::too_many_arguments)]
 pub fn render_evaluation(
     scene: &Scene,
@@ -319,8 +360,7 @@ pub fn render_evaluation(
     out: &Path,
     options: &RenderOptions,
 ) -> Result<RenderReport, RenderError> {
-    let policy = Policy::from_blob(blob)
-        .map_err(|e| RenderError::Invalid(format!("the policy blob is invalid: {e}")))?;
+    let policy = Policy::from_blob(blob).map_err(RenderError::BadBlobBytes)?;
     let mut controller = Sequenced::new(policy, sequencing);
     let seeds = failures_first(results, n);
     let report = render_episodes(scene, task, &seeds, &mut controller, out, options)?;

@@ -37,7 +37,7 @@ impl View {
     /// Opens the renderer, after [`probe`] has shown that this is safe.
     ///
     /// # Errors
-    /// [`RenderError::Unavailable`] when the probe failed, [`RenderError::Invalid`] for a
+    /// [`RenderError::Unavailable`] when the probe failed, [`RenderError::FrameSize`] for a
     /// size beyond the offscreen buffer.
     pub fn new(scene: &Scene, width: usize, height: usize) -> Result<View, RenderError> {
         check_size(width, height)?;
@@ -85,10 +85,7 @@ fn describe(e: &RendererError) -> String {
 
 fn check_size(width: usize, height: usize) -> Result<(), RenderError> {
     if width == 0 || height == 0 || width > MAX_WIDTH || height > MAX_HEIGHT {
-        return Err(RenderError::Invalid(format!(
-            "frame size {width}x{height}: each side must be 1..={MAX_WIDTH} x 1..={MAX_HEIGHT} \
-             (the Fetch model's offscreen buffer)"
-        )));
+        return Err(RenderError::FrameSize { width, height });
     }
     Ok(())
 }
@@ -228,4 +225,29 @@ fn render_one(scene: &Scene) -> Result<(), String> {
         return Err("the renderer produced a blank frame".into());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_sizes_outside_the_offscreen_buffer_are_refused() {
+        for (width, height) in [(0, 10), (10, 0), (MAX_WIDTH + 1, 10), (4000, 10)] {
+            let err = check_size(width, height).err();
+            assert!(
+                matches!(err, Some(RenderError::FrameSize { width: w, height: h })
+                    if (w, h) == (width, height)),
+                "{width}x{height}: {err:?}"
+            );
+        }
+        let message = check_size(4000, 10).err().map(|e| e.to_string());
+        assert!(
+            message
+                .as_deref()
+                .is_some_and(|m| m.starts_with("frame size 4000x10: each side must be 1..=640")),
+            "{message:?}"
+        );
+        assert!(check_size(MAX_WIDTH, MAX_HEIGHT).is_ok());
+    }
 }
