@@ -135,6 +135,39 @@ pub struct ParityConfig<'a> {
 
 /// Runs reference and candidate on `seeds` and compares them.
 ///
+/// # Examples
+///
+/// The shipped int8 blob against its f32 export, over the whole firmware protocol in
+/// memory (the `loopback` controller), on a few episodes.
+///
+/// ```
+/// use sim_harness::link::{ControllerSpec, LinkOptions};
+/// use sim_harness::parity::{self, ParityConfig, Thresholds};
+/// use sim_harness::rollout::Conditions;
+/// use sim_harness::seeds::harness_episode_seeds;
+/// use sim_harness::{Object, Scene, Task};
+///
+/// let read = |name| std::fs::read(format!("../models/{name}")).expect("shipped model");
+/// let (int8, f32) = (read("cube-default-int8.blob"), read("cube-default-f32.blob"));
+/// let scene = Scene::load(Object::Cube).expect("MuJoCo and the Fetch assets");
+/// let conditions = Conditions::ideal(Object::Cube);
+/// let config = ParityConfig {
+///     scene: &scene,
+///     task: Task::Rotated,
+///     candidate: &int8,
+///     reference: &f32,
+///     controller: &ControllerSpec::Loopback,
+///     link: LinkOptions::default(),
+///     conditions: &conditions,
+///     threads: 1,
+///     thresholds: Thresholds::default(),
+/// };
+/// let report = parity::run(&config, 3, &harness_episode_seeds(3, 4)).expect("a parity run");
+/// assert_eq!(report.episodes, 4);
+/// assert!(report.behaviour_agreement > 0.9, "{}", report.behaviour_agreement);
+/// assert_eq!(report.link.ok, report.link.steps, "every step answered by the policy");
+/// ```
+///
 /// # Errors
 /// [`RunError::ParityBlob`] for a blob policy-core refuses, [`RunError::ReferenceNotF32`],
 /// [`RunError::ReferenceCandidateMismatch`] for blobs of different kinds, or a run's error.

@@ -190,6 +190,35 @@ impl FetchEnv {
     }
 
     /// Loads the scene for `object` and creates one environment over it.
+    ///
+    /// # Examples
+    ///
+    /// One seeded episode of the rotated cube, driven by the shipped policy: the same seed
+    /// gives the same episode, bit for bit.
+    ///
+    /// ```
+    /// use policy_core::{Policy, PolicyState};
+    /// use sim_harness::{FetchEnv, Object, RewardKind, Task};
+    ///
+    /// let blob = std::fs::read("../models/cube-default-int8.blob").expect("shipped model");
+    /// let policy = Policy::from_blob(&blob).expect("a valid blob");
+    /// let mut env = FetchEnv::load(Task::Rotated, Object::Cube, RewardKind::Sparse)
+    ///     .expect("MuJoCo and the Fetch assets (cargo xtask setup)");
+    /// let mut state = PolicyState::new();
+    /// let mut obs = env.reset_seeded(7);
+    /// let start = obs.policy_input();
+    /// loop {
+    ///     let out = policy.step(&mut state, &obs.policy_input()).expect("finite input");
+    ///     let action: Vec<f64> = out.action.iter().map(|a| f64::from(*a)).collect();
+    ///     let step = env.step(&action).expect("a valid action");
+    ///     if step.truncated {
+    ///         assert!(step.is_success, "the shipped policy places this block");
+    ///         break;
+    ///     }
+    ///     obs = step.observation;
+    /// }
+    /// assert_eq!(env.reset_seeded(7).policy_input(), start);
+    /// ```
     pub fn load(task: Task, object: Object, reward: RewardKind) -> Result<FetchEnv, SimError> {
         FetchEnv::new(&Scene::load(object)?, task, reward)
     }
