@@ -104,7 +104,7 @@ impl<P: Serialize + DeserializeOwned> Snapshot<P> {
     /// Reads a checkpoint whose record carries `version`.
     ///
     /// # Errors
-    /// [`TrainError::Checkpoint`] naming the file and the problem when it is unreadable, of
+    /// [`TrainError::File`] naming the file and the problem when it is unreadable, of
     /// another version, or not F32.
     pub fn load(path: &Path, version: u32) -> Result<Snapshot<P>> {
         let at = |e: String| TrainError::file(path, e);

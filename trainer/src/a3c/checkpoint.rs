@@ -1,5 +1,5 @@
 //! The choreographer's progress: what each round records after its episodes (see
-//! [`super::rounds`]), what a resume checkpoint stores of it, and its restore.
+//! `rounds`), what a resume checkpoint stores of it, and its restore.
 
 use candle_core::Tensor;
 use policy_core::arch::Part;

@@ -8,8 +8,8 @@
 //! seed and configuration learn the same arbiter on any machine. The behaviour heads and
 //! the feature extractor are frozen: only `arbiter.*` is optimised.
 //!
-//! Read top to bottom: [`config`] (hyperparameters, stopping rules), [`rollout`] (one
-//! training episode), [`loss`] (GAE, the segment and self-imitation losses), [`rounds`]
+//! Read top to bottom: [`config`] (hyperparameters, stopping rules), `rollout` (one
+//! training episode), [`loss`] (GAE, the segment and self-imitation losses), `rounds`
 //! (the round loop), [`checkpoint`] (the progress and its resume state); [`train`] below
 //! ties them together.
 

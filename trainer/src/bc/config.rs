@@ -102,7 +102,7 @@ pub(crate) fn allowed_failures_default() -> usize {
     0
 }
 
-/// The default allowance of new configurations ([`allowed_failures_default`]).
+/// The default allowance of new configurations (`allowed_failures_default`).
 pub const ALLOWED_FAILURES: usize = 3;
 
 impl BcConfig {

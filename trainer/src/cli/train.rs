@@ -60,6 +60,8 @@ pub struct TrainArgs {
     pub threads: Option<usize>,
     /// Run directory [default: runs/<object>-<reward>-seed<seed>; `runs/latest` points at
     /// the last run that succeeded].
+    // The help text's brackets and placeholders are clap's, not links or HTML.
+    #[allow(rustdoc::broken_intra_doc_links, rustdoc::invalid_html_tags)]
     #[arg(long = "run-dir")]
     pub run_dir: Option<PathBuf>,
     /// Continue the run in the run directory from its last checkpoint.

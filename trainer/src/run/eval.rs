@@ -103,7 +103,7 @@ impl Evaluator<'_> {
     /// A stopping rule's evidence on `blob`: a sequential evaluation of deterministic
     /// episodes from evaluation episode [`RunConfig::evidence_offset`] on (independent of
     /// the final evaluation's), ended at the first of the rule's looks that passes or at
-    /// the failure that shows none can ([`Evaluator::sequential`]).
+    /// the failure that shows none can (`Evaluator::sequential`).
     ///
     /// # Errors
     /// As [`Evaluator::run`], or a rule whose threshold no evaluation supports.
@@ -189,7 +189,7 @@ impl Evaluator<'_> {
     /// Confirmation `k` of a pass of `rule` by `blob` ([`StoppingRule::confirmation`]):
     /// fresh evaluation episodes, in consecutive blocks after the stopping episodes (the
     /// most `rule`'s screen can take), so no two confirmations and no periodic evaluation
-    /// share one. With `give_up` it is sequential ([`Evaluator::sequential`]); without, it
+    /// share one. With `give_up` it is sequential (`Evaluator::sequential`); without, it
     /// runs its whole block, as a measurement.
     ///
     /// # Errors

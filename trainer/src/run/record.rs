@@ -48,7 +48,7 @@ fn config_value(config: &RunConfig) -> Result<serde_json::Value> {
 /// stderr) when there is none yet, so the run starts from the beginning.
 ///
 /// # Errors
-/// [`TrainError::Checkpoint`] when the checkpoint is unreadable or was written with other
+/// [`TrainError::File`] when the checkpoint is unreadable or was written with other
 /// settings (naming them).
 pub fn load(config: &RunConfig) -> Result<Option<RunSnapshot>> {
     let path = config.out.join(FILE);

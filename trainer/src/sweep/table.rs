@@ -277,7 +277,7 @@ pub fn markdown(rows: &[Row]) -> String {
     md
 }
 
-/// [`HEADER`] and [`summary`]: the distribution alone (for `docs/results.md`).
+/// `HEADER` and `summary`: the distribution alone (for `docs/results.md`).
 pub fn summary_table(rows: &[Row]) -> String {
     format!("{HEADER}{}", summary(rows))
 }
