@@ -46,18 +46,34 @@ pub fn write(path: &Path, bytes: &[u8]) -> Result<(), Error> {
     Ok(())
 }
 
+/// The names of the entries of `dir`, sorted: what a writer left there. Tests of every
+/// crate that writes through [`write()`] compare it with the files they expect, to show that
+/// no temporary file (`.subsume-*`) was left behind.
+///
+/// # Errors
+/// [`Error`] naming `dir` when it cannot be read.
+pub fn listing(dir: &Path) -> Result<Vec<String>, Error> {
+    let fail = |source| Error {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(fail)? {
+        names.push(
+            entry
+                .map_err(fail)?
+                .file_name()
+                .to_string_lossy()
+                .into_owned(),
+        );
+    }
+    names.sort();
+    Ok(names)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn entries(dir: &Path) -> Vec<String> {
-        let mut names: Vec<String> = std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        names.sort();
-        names
-    }
 
     #[test]
     fn replaces_the_whole_file_and_leaves_no_temporary() {
@@ -66,7 +82,7 @@ mod tests {
         write(&path, b"first, longer content").unwrap();
         write(&path, b"second").unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"second");
-        assert_eq!(entries(dir.path()), ["a.json"]);
+        assert_eq!(listing(dir.path()).unwrap(), ["a.json"]);
     }
 
     #[test]
@@ -76,7 +92,7 @@ mod tests {
         let err = write(&path, b"x").unwrap_err();
         assert_eq!(err.path, path);
         assert!(err.to_string().contains("missing/a.json"), "{err}");
-        assert!(entries(dir.path()).is_empty());
+        assert!(listing(dir.path()).unwrap().is_empty());
     }
 
     #[test]
@@ -87,6 +103,6 @@ mod tests {
         std::fs::write(path.join("inside"), b"kept").unwrap();
         assert!(write(&path, b"x").is_err());
         assert_eq!(std::fs::read(path.join("inside")).unwrap(), b"kept");
-        assert_eq!(entries(dir.path()), ["d"]);
+        assert_eq!(listing(dir.path()).unwrap(), ["d"]);
     }
 }

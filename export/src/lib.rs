@@ -33,7 +33,7 @@ pub use policy_core::blob::Precision;
 pub use report::{
     ActionError, Calibration, EPISODE_LEN, LayerError, QuantReport, StepError, quant_report,
 };
-pub use rng::SplitMix64;
+pub use rng::{Normal, SplitMix64};
 
 /// Everything that can go wrong in export.
 #[derive(Debug, thiserror::Error)]

@@ -10,7 +10,7 @@ use policy_core::{ACTION_DIM, Head, ModelKind, OBS_DIM, Policy, PolicyState, Pre
 use serde::Serialize;
 
 use crate::io::read;
-use crate::rng::SplitMix64;
+use crate::rng::{Normal, SplitMix64};
 use crate::{Checkpoint, ExportError, encode};
 
 /// Steps between LSTM resets when replaying calibration observations (a Fetch episode).
@@ -219,7 +219,19 @@ pub fn quant_report(
     let reference_blob = encode(checkpoint, Precision::F32)?;
     let reference = Policy::from_blob(&reference_blob).map_err(ExportError::SelfCheck)?;
     let obs = &calibration.observations;
+    Ok(QuantReport {
+        precision: test.precision().name(),
+        calibration: calibration.source.clone(),
+        observations: obs.len(),
+        layers,
+        heads: head_errors(&test, &reference, obs),
+        step: step_error(checkpoint.kind(), &test, &reference, obs),
+    })
+}
 
+/// Action error of each head of `test` against `reference`, run directly on every
+/// observation (no state, no arbiter); an observation either refuses is skipped.
+fn head_errors(test: &Policy, reference: &Policy, obs: &[[f32; OBS_DIM]]) -> Vec<ActionError> {
     let mut heads = Vec::new();
     for head in Head::ALL.into_iter().filter(|&h| test.has_head(h)) {
         let mut max_abs = [0.0f32; ACTION_DIM];
@@ -244,7 +256,18 @@ pub fn quant_report(
             mean_abs: sum.map(|s| (s / n) as f32),
         });
     }
+    heads
+}
 
+/// The full step of `test` against `reference` on the observations replayed as episodes of
+/// [`EPISODE_LEN`] steps (both states reset at each start and advanced on their own
+/// outputs; a behaviours-only model is given each behaviour in turn, one per episode).
+fn step_error(
+    kind: ModelKind,
+    test: &Policy,
+    reference: &Policy,
+    obs: &[[f32; OBS_DIM]],
+) -> StepError {
     let (mut st, mut sr) = (PolicyState::new(), PolicyState::new());
     let mut step = StepError {
         steps: 0,
@@ -259,7 +282,7 @@ pub fn quant_report(
             st.reset();
             sr.reset();
         }
-        if checkpoint.kind() == ModelKind::Behaviours {
+        if kind == ModelKind::Behaviours {
             let b = policy_core::Behaviour::ALL[(i / EPISODE_LEN) % 3];
             st.behaviour = b;
             sr.behaviour = b;
@@ -283,14 +306,7 @@ pub fn quant_report(
         }
     }
     step.behaviour_agreement = agree as f64 / step.steps.max(1) as f64;
-    Ok(QuantReport {
-        precision: test.precision().name(),
-        calibration: calibration.source.clone(),
-        observations: obs.len(),
-        layers,
-        heads,
-        step,
-    })
+    step
 }
 
 /// Weight error of every matrix in `blob`, dequantised from the blob's own bytes.

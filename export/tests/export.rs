@@ -107,10 +107,7 @@ fn checkpoint_validation_names_the_problem() {
 }
 
 fn no_stray_files(dir: &Path, want: usize) {
-    let names: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
+    let names = atomic_file::listing(dir).unwrap();
     assert_eq!(names.len(), want, "{names:?}");
 }
 

@@ -7,7 +7,8 @@ mod common;
 use std::ffi::{CStr, c_void};
 use std::ptr;
 
-use common::{BLOBS, Mem, bits, obs, read, reseal, sealed, set_f32};
+use common::rng::obs;
+use common::{BLOBS, Mem, bits, read, reseal, sealed, set_f32};
 use policy_core::{Behaviour, Policy, PolicyState};
 use subsume_policy::{
     SUBSUME_BEHAVIOUR_APPROACH, SUBSUME_BEHAVIOUR_NONE, SUBSUME_INPUT_LEN, SUBSUME_OUTPUT_LEN,

@@ -19,7 +19,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-use common::{obs, read};
+use common::read;
+use common::rng::obs;
 use policy_core::{Policy, PolicyState};
 use subsume_policy::{SUBSUME_BEHAVIOUR_NONE, SubsumeStatus};
 

@@ -58,6 +58,7 @@ pub mod estimator;
 pub mod kernels;
 pub mod layout;
 mod policy;
+pub mod splitmix;
 
 pub use arch::{
     ACTION_DIM, Behaviour, FEATURE_DIM, Head, LOG_STD_MAX, LOG_STD_MIN, LSTM_HIDDEN, ModelKind,

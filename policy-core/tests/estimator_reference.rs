@@ -13,6 +13,7 @@ use policy_core::layout::{
     ACTION_YAW, GRIP_POS, GRIPPER_STATE, OBJECT_POS, OBJECT_REL_POS, OBJECT_YAW, POLICY_ACTION_LEN,
     POLICY_INPUT_LEN,
 };
+use policy_core::splitmix::SplitMix64;
 
 #[allow(dead_code, clippy::all)]
 mod reference {
@@ -290,29 +291,29 @@ mod reference {
     }
 }
 
-/// splitmix64: deterministic, no dependency.
-struct Rng(u64);
+/// The episodes' generator: policy-core's SplitMix64 (its f32 draws), and the two draws
+/// only this test makes.
+struct Rng(SplitMix64);
+
+impl core::ops::Deref for Rng {
+    type Target = SplitMix64;
+    fn deref(&self) -> &SplitMix64 {
+        &self.0
+    }
+}
+
+impl core::ops::DerefMut for Rng {
+    fn deref_mut(&mut self) -> &mut SplitMix64 {
+        &mut self.0
+    }
+}
 
 impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f32 {
-        (self.next() >> 40) as f32 / (1u64 << 24) as f32
-    }
-    fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        lo + (hi - lo) * self.unit()
+    fn new(seed: u64) -> Rng {
+        Rng(SplitMix64::new(seed))
     }
     fn chance(&mut self, p: f32) -> bool {
         self.unit() < p
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
     }
     /// A value no sensor should send.
     fn wild(&mut self) -> f32 {
@@ -324,7 +325,7 @@ impl Rng {
             4 => f32::MAX,
             5 => -1e30,
             6 => -0.0,
-            _ => f32::from_bits(self.next() as u32),
+            _ => f32::from_bits(self.next_u64() as u32),
         }
     }
 }
@@ -359,10 +360,10 @@ fn config(rng: &mut Rng) -> EstimatorConfig {
         }
         // Noisier sensor, tighter gate.
         1 => {
-            c.object_pos_m = rng.range(0.0, 0.02);
-            c.object_yaw_rad = rng.range(0.0, 0.2);
-            c.grip_pos_m = rng.range(0.0, 0.005);
-            c.gate_sigmas = rng.range(0.5, 3.0);
+            c.object_pos_m = rng.uniform(0.0, 0.02);
+            c.object_yaw_rad = rng.uniform(0.0, 0.2);
+            c.grip_pos_m = rng.uniform(0.0, 0.005);
+            c.gate_sigmas = rng.uniform(0.5, 3.0);
         }
         // Misconfigured: negative limit, wide "held", odd gains.
         2 => {
@@ -370,8 +371,8 @@ fn config(rng: &mut Rng) -> EstimatorConfig {
             c.held_width = 0.2;
             c.held_xy_m = 0.1;
             c.held_z_m = 0.1;
-            c.pos_gain = rng.range(-1.0, 2.0);
-            c.yaw_lag = rng.range(0.0, 1.5);
+            c.pos_gain = rng.uniform(-1.0, 2.0);
+            c.yaw_lag = rng.uniform(0.0, 1.5);
         }
         3 => c.gate_sigmas = 0.0,
         4 => c.gate_sigmas = f32::INFINITY,
@@ -393,24 +394,24 @@ struct World {
 impl World {
     fn new(rng: &mut Rng) -> World {
         let grip = [
-            rng.range(1.0, 1.5),
-            rng.range(0.4, 1.1),
-            rng.range(0.42, 0.6),
+            rng.uniform(1.0, 1.5),
+            rng.uniform(0.4, 1.1),
+            rng.uniform(0.42, 0.6),
         ];
         let held = rng.chance(0.5);
         let block = if held {
-            core::array::from_fn(|k| grip[k] + rng.range(-0.012, 0.012))
+            core::array::from_fn(|k| grip[k] + rng.uniform(-0.012, 0.012))
         } else {
-            [rng.range(1.0, 1.5), rng.range(0.4, 1.1), 0.425]
+            [rng.uniform(1.0, 1.5), rng.uniform(0.4, 1.1), 0.425]
         };
         World {
             grip,
             block,
-            yaw: rng.range(-3.0, 3.0),
+            yaw: rng.uniform(-3.0, 3.0),
             width: if held {
-                rng.range(0.0, 0.055)
+                rng.uniform(0.0, 0.055)
             } else {
-                rng.range(0.0, 0.1)
+                rng.uniform(0.0, 0.1)
             },
             held,
             noise: [0.0, 0.001, 0.005, 0.02][rng.below(4)],
@@ -418,21 +419,21 @@ impl World {
     }
 
     fn input(&self, rng: &mut Rng) -> [f32; POLICY_INPUT_LEN] {
-        let mut x: [f32; POLICY_INPUT_LEN] = core::array::from_fn(|_| rng.range(-1.0, 1.0));
+        let mut x: [f32; POLICY_INPUT_LEN] = core::array::from_fn(|_| rng.uniform(-1.0, 1.0));
         let n = self.noise;
         for k in 0..3 {
-            x[GRIP_POS.start + k] = self.grip[k] + rng.range(-n, n);
-            x[OBJECT_POS.start + k] = self.block[k] + rng.range(-n, n);
+            x[GRIP_POS.start + k] = self.grip[k] + rng.uniform(-n, n);
+            x[OBJECT_POS.start + k] = self.block[k] + rng.uniform(-n, n);
             x[OBJECT_REL_POS.start + k] = self.block[k] - self.grip[k];
         }
         let half = self.width / 2.0;
-        x[GRIPPER_STATE.start] = half + rng.range(-0.001, 0.001);
-        x[GRIPPER_STATE.start + 1] = half + rng.range(-0.001, 0.001);
-        x[OBJECT_YAW] = self.yaw + rng.range(-10.0 * n, 10.0 * n);
+        x[GRIPPER_STATE.start] = half + rng.uniform(-0.001, 0.001);
+        x[GRIPPER_STATE.start + 1] = half + rng.uniform(-0.001, 0.001);
+        x[OBJECT_YAW] = self.yaw + rng.uniform(-10.0 * n, 10.0 * n);
         // Knocks: a jump far beyond the gate.
         if rng.chance(0.05) {
             let k = rng.below(POLICY_INPUT_LEN);
-            x[k] += rng.range(-2.0, 2.0);
+            x[k] += rng.uniform(-2.0, 2.0);
         }
         // Garbage entries.
         if rng.chance(0.05) {
@@ -455,13 +456,13 @@ impl World {
     }
 
     fn action(&self, rng: &mut Rng) -> [f32; POLICY_ACTION_LEN] {
-        let mut a: [f32; POLICY_ACTION_LEN] = core::array::from_fn(|_| rng.range(-1.5, 1.5));
+        let mut a: [f32; POLICY_ACTION_LEN] = core::array::from_fn(|_| rng.uniform(-1.5, 1.5));
         if rng.chance(0.05) {
             let k = rng.below(POLICY_ACTION_LEN);
             a[k] = rng.wild();
         }
         if rng.chance(0.02) {
-            a[ACTION_YAW] = rng.range(-1e6, 1e6);
+            a[ACTION_YAW] = rng.uniform(-1e6, 1e6);
         }
         a
     }
@@ -496,7 +497,7 @@ fn bits(x: &[f32]) -> Vec<u32> {
 
 #[test]
 fn the_estimator_computes_the_reference_bits() {
-    let mut rng = Rng(0x5EED_0E57_1A70_0001);
+    let mut rng = Rng::new(0x5EED_0E57_1A70_0001);
     let (mut steps, mut held, mut gated) = (0usize, 0usize, 0usize);
     let mut delays = [0usize; MAX_DELAY + 2];
     let mut yaw_modes = [0usize; 2];
@@ -552,7 +553,7 @@ fn the_estimator_computes_the_reference_bits() {
 
 #[test]
 fn fold_computes_the_reference_bits() {
-    let mut rng = Rng(0x5EED_0F01_D000_0002);
+    let mut rng = Rng::new(0x5EED_0F01_D000_0002);
     let periods = [
         core::f32::consts::FRAC_PI_2,
         core::f32::consts::PI,
@@ -608,8 +609,8 @@ fn fold_computes_the_reference_bits() {
             }
         }
         for _ in 0..200_000 {
-            check(f32::from_bits(rng.next() as u32), p);
-            check(rng.range(-20.0, 20.0), p);
+            check(f32::from_bits(rng.next_u64() as u32), p);
+            check(rng.uniform(-20.0, 20.0), p);
         }
     }
     // With period 1 the quotient is `x` itself: a sweep of every 61st bit pattern (every
@@ -618,8 +619,8 @@ fn fold_computes_the_reference_bits() {
         check(f32::from_bits(bits), 1.0);
     }
     for _ in 0..1_000_000 {
-        let p = f32::from_bits(rng.next() as u32);
-        check(f32::from_bits(rng.next() as u32), p);
-        check(rng.range(-10.0, 10.0), libm::fabsf(p) % 10.0);
+        let p = f32::from_bits(rng.next_u64() as u32);
+        check(f32::from_bits(rng.next_u64() as u32), p);
+        check(rng.uniform(-10.0, 10.0), libm::fabsf(p) % 10.0);
     }
 }

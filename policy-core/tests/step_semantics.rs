@@ -5,14 +5,11 @@
 
 mod common;
 
+use common::rng::obs;
+
 use policy_core::{
     Behaviour, Head, ModelKind, Policy, PolicyState, Precision, SAFE_ACTION, StepError, safe_action,
 };
-
-fn obs(seed: u64) -> [f32; 28] {
-    let mut r = common::Rng::new(seed);
-    std::array::from_fn(|_| (r.normal() * 0.4) as f32)
-}
 
 fn bits(s: &PolicyState) -> Vec<u32> {
     s.h.iter()

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayMethods};
-use policy_core::{ACTION_DIM, Behaviour, Head, OBS_DIM, PolicyState, StepError};
+use policy_core::{ACTION_DIM, Behaviour, Head, OBS_DIM, PolicyState, StepError, StepOut};
 use pyo3::exceptions::{
     PyFileNotFoundError, PyOSError, PyPermissionError, PyRuntimeError, PyValueError,
 };
@@ -117,6 +117,19 @@ pub struct Policy {
     state: PolicyState,
 }
 
+impl Policy {
+    /// One [`Decoded::step`] on `obs` from the recurrent state, which it advances: what
+    /// `step` and `act` share (the input checked first, a refusal as [`step_error`]'s
+    /// exception, the state then unchanged).
+    fn advance(&mut self, obs: &PyArrayLike1<'_, f32, AllowTypeChange>) -> PyResult<StepOut> {
+        let obs = input(obs)?;
+        self.loaded
+            .borrow_dependent()
+            .step(&mut self.state, &obs)
+            .map_err(step_error)
+    }
+}
+
 #[pymethods]
 impl Policy {
     /// Decodes a blob (int8 or f32) from a path or from its bytes.
@@ -198,12 +211,7 @@ impl Policy {
         py: Python<'_>,
         obs: PyArrayLike1<'_, f32, AllowTypeChange>,
     ) -> PyResult<PolicyStep> {
-        let obs = input(&obs)?;
-        let out = self
-            .loaded
-            .borrow_dependent()
-            .step(&mut self.state, &obs)
-            .map_err(step_error)?;
+        let out = self.advance(&obs)?;
         Ok(PolicyStep {
             action: PyArray1::from_slice(py, &out.action).unbind(),
             behaviour: out.behaviour.map(|b| b.name()),
@@ -218,12 +226,7 @@ impl Policy {
         py: Python<'py>,
         obs: PyArrayLike1<'py, f32, AllowTypeChange>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let obs = input(&obs)?;
-        let out = self
-            .loaded
-            .borrow_dependent()
-            .step(&mut self.state, &obs)
-            .map_err(step_error)?;
+        let out = self.advance(&obs)?;
         Ok(PyArray1::from_slice(py, &out.action))
     }
 

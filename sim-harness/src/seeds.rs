@@ -9,6 +9,7 @@
 //!   `--seed` gives the same episodes in every harness command.
 //! - Named streams ([`Stream`]) separate generators that start from the same run seed.
 
+use policy_core::splitmix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -59,15 +60,14 @@ impl Stream {
     }
 }
 
-/// Mixes a run seed and an index into an independent episode seed (SplitMix64).
+/// Mixes a run seed and an index into an independent episode seed (SplitMix64's output
+/// function, policy-core's [`splitmix::mix`]).
 pub fn episode_seed(seed: u64, index: u64) -> u64 {
-    let mut z = seed
-        ^ index
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add(0xD1B5_4A32_D192_ED03);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    splitmix::mix(
+        seed ^ index
+            .wrapping_mul(splitmix::GAMMA)
+            .wrapping_add(0xD1B5_4A32_D192_ED03),
+    )
 }
 
 /// Seed of training episode `i` of a trainer run: the even indices of its sequence.
@@ -90,7 +90,7 @@ pub fn harness_episode_seeds(seed: u64, n: usize) -> Vec<u64> {
 
 /// Seed of the fault draws of the episode seeded `episode`, in a run with `fault_seed`.
 pub fn episode_fault_seed(fault_seed: u64, episode: u64) -> u64 {
-    fault_seed ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17)
+    fault_seed ^ episode.wrapping_mul(splitmix::GAMMA).rotate_left(17)
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use atomic_file::listing;
 use sim_harness::scenario::{self, ReplayLine, Scenario};
 use sim_harness::{FetchEnv, Object, RewardKind, Task};
 
@@ -81,16 +82,6 @@ fn assert_same_as_library(out: &Path, library: &[ReplayLine]) {
     }
 }
 
-/// Files in `dir`, sorted.
-fn listing(dir: &Path) -> Vec<String> {
-    let mut names: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    names.sort();
-    names
-}
-
 #[test]
 fn replay_of_a_gym_v4_reference_equals_the_library_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
@@ -116,7 +107,7 @@ fn replay_of_a_gym_v4_reference_equals_the_library_bit_for_bit() {
     assert_eq!(library.len(), 51);
     assert_same_as_library(&out, &library);
     assert_eq!(
-        listing(dir.path()),
+        listing(dir.path()).unwrap(),
         ["out.jsonl"],
         "no temporary file left behind"
     );
@@ -289,7 +280,7 @@ fn bad_input_fails_with_a_named_problem_and_no_output() {
             }
         };
         let out = dir.path().join("out.jsonl");
-        let before = listing(dir.path());
+        let before = listing(dir.path()).unwrap();
         let output = run_replay(&[
             "--task",
             case.task,
@@ -310,7 +301,7 @@ fn bad_input_fails_with_a_named_problem_and_no_output() {
         );
         assert!(!out.exists(), "{}: no output file", case.name);
         assert_eq!(
-            listing(dir.path()),
+            listing(dir.path()).unwrap(),
             before,
             "{}: nothing else left behind",
             case.name
@@ -340,7 +331,7 @@ fn a_failed_replay_leaves_an_existing_output_untouched() {
     assert!(!output.status.success());
     assert!(String::from_utf8_lossy(&output.stderr).contains("off the table"));
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "previous run\n");
-    assert_eq!(listing(dir.path()), ["out.jsonl", "s.json"]);
+    assert_eq!(listing(dir.path()).unwrap(), ["out.jsonl", "s.json"]);
 }
 
 #[test]
@@ -362,5 +353,5 @@ fn an_unwritable_output_path_is_named_and_nothing_is_created() {
         stderr.contains("missing-dir"),
         "the error names the path: {stderr}"
     );
-    assert!(listing(dir.path()).is_empty());
+    assert!(listing(dir.path()).unwrap().is_empty());
 }

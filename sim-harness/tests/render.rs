@@ -207,11 +207,9 @@ fn blob_path() -> String {
         .into_owned()
 }
 
-#[test]
-fn missing_egl_is_a_typed_error_and_writes_nothing() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let out = dir.path().join("x.gif");
-    // glvnd's libEGL finds no vendor library: EGL is there but cannot open a display.
+/// `render` of one episode to `out` under `envs`, which must fail with exit code 1: its
+/// stderr (the two typed failures of the command line share everything but the cause).
+fn failed_render(out: &Path, envs: &[(&str, &str)]) -> String {
     let output = harness(
         &[
             "--blob",
@@ -221,13 +219,25 @@ fn missing_egl_is_a_typed_error_and_writes_nothing() {
             "--out",
             &out.to_string_lossy(),
         ],
+        envs,
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    stderr
+}
+
+#[test]
+fn missing_egl_is_a_typed_error_and_writes_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("x.gif");
+    // glvnd's libEGL finds no vendor library: EGL is there but cannot open a display.
+    let stderr = failed_render(
+        &out,
         &[(
             "__EGL_VENDOR_LIBRARY_FILENAMES",
             "/nonexistent/egl-vendor.json",
         )],
     );
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
     assert!(
         stderr.contains("offscreen rendering is unavailable"),
         "{stderr}"
@@ -242,19 +252,7 @@ fn mp4_without_ffmpeg_is_a_typed_error_and_writes_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("x.mp4");
     let empty = tempfile::tempdir().expect("empty PATH dir");
-    let output = harness(
-        &[
-            "--blob",
-            &blob_path(),
-            "--episodes",
-            "1",
-            "--out",
-            &out.to_string_lossy(),
-        ],
-        &[("PATH", &empty.path().to_string_lossy())],
-    );
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    let stderr = failed_render(&out, &[("PATH", &empty.path().to_string_lossy())]);
     assert!(
         stderr.contains("needs an `ffmpeg` binary on PATH"),
         "{stderr}"

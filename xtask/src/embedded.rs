@@ -181,17 +181,15 @@ fn missing(min: (u32, u32)) -> Vec<&'static str> {
 }
 
 fn apt(args: &[&str]) -> Result<(), String> {
-    println!("xtask: apt-get {}", args.join(" "));
-    let status = Command::new("apt-get")
-        .args(args)
-        .env("DEBIAN_FRONTEND", "noninteractive")
-        .status()
-        .map_err(|e| format!("cannot run apt-get: {e}"))?;
-    if status.success() {
-        Ok(())
-    } else {
-        Err(format!("`apt-get {}` failed with {status}", args.join(" ")))
-    }
+    let shown = format!("apt-get {}", args.join(" "));
+    println!("xtask: {shown}");
+    crate::run_checked(
+        Command::new("apt-get")
+            .args(args)
+            .env("DEBIAN_FRONTEND", "noninteractive"),
+        "apt-get",
+        &shown,
+    )
 }
 
 /// Makes sure the embedded toolchain is installed (as root: with apt-get; otherwise the

@@ -23,19 +23,64 @@ fn kib(bytes: u64) -> String {
     format!("{bytes} B ({:.1} KiB)", bytes as f64 / 1024.0)
 }
 
-/// Flash (vector table, code, read-only data, initialised data) and static RAM of an ELF
-/// image, with its sections.
-fn footprint(elf: &Path) -> Result<(BTreeMap<String, u64>, u64, u64), String> {
+/// What the ELF section headers of one image say: its file name, its sections, its flash
+/// (vector table, code, read-only data, initialised data) and its static RAM. One value
+/// per image, so that the plain image and the one behind the estimator are read alike.
+struct Footprint {
+    file: String,
+    sections: BTreeMap<String, u64>,
+    flash: u64,
+    ram: u64,
+}
+
+impl Footprint {
+    /// The bytes of section `name` (0 when the image has none).
+    fn section(&self, name: &str) -> u64 {
+        self.sections.get(name).copied().unwrap_or(0)
+    }
+}
+
+/// The footprint of the ELF image `elf`.
+fn footprint(elf: &Path) -> Result<Footprint, String> {
     let s = embedded::sections(elf)?;
     let size = |names: &[&str]| names.iter().map(|n| s.get(*n).copied().unwrap_or(0)).sum();
     let flash: u64 = size(&[".vector_table", ".text", ".rodata", ".data"]);
     let ram: u64 = size(&[".data", ".bss", ".uninit"]);
-    Ok((s, flash, ram))
+    Ok(Footprint {
+        file: elf
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or("?")
+            .to_string(),
+        sections: s,
+        flash,
+        ram,
+    })
+}
+
+/// Everything measured of one board: the figures its measurement images reported (int8,
+/// int8 behind the state estimator, f32) and the footprints of its int8 images (the link
+/// image where the board has a link, else the measurement image), plain and behind the
+/// estimator.
+struct Measured {
+    int8: BTreeMap<String, u64>,
+    est: BTreeMap<String, u64>,
+    f32: BTreeMap<String, u64>,
+    image: Footprint,
+    est_image: Footprint,
+}
+
+impl Measured {
+    /// Steps in each timed window of the measurement images (the int8 image's count).
+    fn steps(&self) -> f64 {
+        self.int8.get("steps").copied().unwrap_or(1) as f64
+    }
 }
 
 /// Builds the link and measurement images of `board` — int8, int8 behind the state
-/// estimator, f32 — and measures them.
-fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
+/// estimator, f32 — and measures them: the slow part (board builds, QEMU runs), apart from
+/// the table, whose rows are then a function of the figures alone ([`board_rows`]).
+fn measure(root: &Path, board: &Board) -> Result<Measured, String> {
     embedded::build(root, board, Path::new(INT8_BLOB), "", Image::Int8)?;
     let int8 = embedded::measure(board, &embedded::image(root, board.name, "", true))?;
     let est_tag = "-estimator";
@@ -43,83 +88,120 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
     let est = embedded::measure(board, &embedded::image(root, board.name, est_tag, true))?;
     embedded::build(root, board, Path::new(F32_BLOB), "-f32", Image::F32)?;
     let f32 = embedded::measure(board, &embedded::image(root, board.name, "-f32", true))?;
-    let elf = embedded::image(root, board.name, "", !board.link);
-    let (s, flash, ram) = footprint(&elf)?;
-    let est_elf = embedded::image(root, board.name, est_tag, !board.link);
-    let (es, est_flash, est_ram) = footprint(&est_elf)?;
-    let steps = int8.get("steps").copied().unwrap_or(1) as f64;
-    // A timed loop's instructions per step, its observation generation subtracted.
-    let per_step_of = |m: &BTreeMap<String, u64>, key: &str| {
-        let all = instructions(m, key, steps)?;
-        Some(all - instructions(m, "observations_ticks", steps)?)
-    };
-    let per_step = |m: &BTreeMap<String, u64>| per_step_of(m, "steps_ticks");
-    let frame = instructions(&int8, "frames_ticks", steps);
-    let fmt = |v: Option<f64>, d: usize| v.map_or("?".into(), |v| format!("{v:.d$}"));
-    let peak = |k: &str| int8.get(k).copied().unwrap_or(0);
-    let stack = peak("from_blob_stack_bytes")
-        .max(peak("step_stack_bytes"))
-        .max(peak("frame_stack_bytes"));
-    let (i8s, f32s) = (per_step(&int8), per_step(&f32));
-    let est_step = per_step(&est);
-    let est_peak = |k: &str| est.get(k).copied().unwrap_or(0);
-    let est_stack = est_peak("from_blob_stack_bytes")
-        .max(est_peak("step_stack_bytes"))
-        .max(est_peak("frame_stack_bytes"));
-    Ok(vec![
+    let image = footprint(&embedded::image(root, board.name, "", !board.link))?;
+    let est_image = footprint(&embedded::image(root, board.name, est_tag, !board.link))?;
+    Ok(Measured {
+        int8,
+        est,
+        f32,
+        image,
+        est_image,
+    })
+}
+
+/// Figure `key` of a measurement image's report (0 when it did not report it). This and
+/// the next two read the plain and the estimator image the same way.
+fn figure(m: &BTreeMap<String, u64>, key: &str) -> u64 {
+    m.get(key).copied().unwrap_or(0)
+}
+
+/// Figure `key`, a peak stack from reset, less the caller's frame (`main_frame_bytes`):
+/// what the call alone used.
+fn alone(m: &BTreeMap<String, u64>, key: &str) -> u64 {
+    figure(m, key).saturating_sub(figure(m, "main_frame_bytes"))
+}
+
+/// The peak stack from reset of a measurement image: the deepest of from_blob, the step
+/// loop and the frame handler.
+fn peak_stack(m: &BTreeMap<String, u64>) -> u64 {
+    figure(m, "from_blob_stack_bytes")
+        .max(figure(m, "step_stack_bytes"))
+        .max(figure(m, "frame_stack_bytes"))
+}
+
+/// Instructions per step of a timed loop (`key`), its observation generation subtracted.
+fn per_step(m: &BTreeMap<String, u64>, key: &str, steps: f64) -> Option<f64> {
+    let all = instructions(m, key, steps)?;
+    Some(all - instructions(m, "observations_ticks", steps)?)
+}
+
+/// `v` to `d` decimals (`?` when it could not be measured).
+fn fixed(v: Option<f64>, d: usize) -> String {
+    v.map_or("?".into(), |v| format!("{v:.d$}"))
+}
+
+/// The table rows of one board, in order: the int8 image, the image behind the estimator,
+/// the figures derived from them (one function per group, each short enough to read).
+fn board_rows(board: &Board, m: &Measured) -> Vec<String> {
+    let mut rows = int8_rows(board, m);
+    rows.extend(estimator_rows(m));
+    rows.extend(derived_rows(m));
+    rows
+}
+
+/// The rows of the plain int8 image: footprint, stack, RAM, and the instruction counts of
+/// the step (with the f32 step beside it), the kernel and the frame handler.
+fn int8_rows(board: &Board, m: &Measured) -> Vec<String> {
+    let (int8, steps) = (&m.int8, m.steps());
+    let (i8s, f32s) = (
+        per_step(int8, "steps_ticks", steps),
+        per_step(&m.f32, "steps_ticks", steps),
+    );
+    vec![
         format!(
             "| {} ({}) | image | {} |",
-            board.name,
-            board.cpu,
-            elf.file_name().and_then(|n| n.to_str()).unwrap_or("?")
+            board.name, board.cpu, m.image.file
         ),
         format!(
             "| | flash: .text / .rodata / total | {} / {} / {} |",
-            s.get(".text").copied().unwrap_or(0),
-            s.get(".rodata").copied().unwrap_or(0),
-            kib(flash)
+            m.image.section(".text"),
+            m.image.section(".rodata"),
+            kib(m.image.flash)
         ),
-        format!("| | static RAM (.data + .bss + .uninit) | {ram} B |"),
+        format!(
+            "| | static RAM (.data + .bss + .uninit) | {} B |",
+            m.image.ram
+        ),
         format!(
             "| | peak stack from reset: from_blob / step / frame (measurement image) | {} / {} / {} B |",
-            peak("from_blob_stack_bytes"),
-            peak("step_stack_bytes"),
-            peak("frame_stack_bytes")
+            figure(int8, "from_blob_stack_bytes"),
+            figure(int8, "step_stack_bytes"),
+            figure(int8, "frame_stack_bytes")
         ),
         format!(
             "| | of which the caller's frame / from_blob / step / frame alone | {} / {} / {} / {} B |",
-            peak("main_frame_bytes"),
-            peak("from_blob_stack_bytes").saturating_sub(peak("main_frame_bytes")),
-            peak("step_stack_bytes").saturating_sub(peak("main_frame_bytes")),
-            peak("frame_stack_bytes").saturating_sub(peak("main_frame_bytes"))
+            figure(int8, "main_frame_bytes"),
+            alone(int8, "from_blob_stack_bytes"),
+            alone(int8, "step_stack_bytes"),
+            alone(int8, "frame_stack_bytes")
         ),
-        format!("| | RAM: static + peak stack | {} |", kib(ram + stack)),
+        format!(
+            "| | RAM: static + peak stack | {} |",
+            kib(m.image.ram + peak_stack(int8))
+        ),
         format!(
             "| | instructions per step: int8 / f32 | {} / {} |",
-            fmt(i8s, 0),
-            fmt(f32s, 0)
+            fixed(i8s, 0),
+            fixed(f32s, 0)
         ),
         format!(
             "| | instructions per MAC: int8 / f32 | {} / {} |",
-            fmt(i8s.map(|v| v / MACS_PER_STEP), 2),
-            fmt(f32s.map(|v| v / MACS_PER_STEP), 2)
+            fixed(i8s.map(|v| v / MACS_PER_STEP), 2),
+            fixed(f32s.map(|v| v / MACS_PER_STEP), 2)
         ),
         format!(
             "| | instructions per MAC, int8 kernel alone (128×128 layer) | {} |",
-            fmt(
-                int8.get("kernel_macs").and_then(|&n| instructions(
-                    &int8,
-                    "kernel_ticks",
-                    n as f64
-                )),
+            fixed(
+                int8.get("kernel_macs")
+                    .and_then(|&n| instructions(int8, "kernel_ticks", n as f64)),
                 2
             )
         ),
         format!(
             "| | int8 step: instructions in its matrix products (timed alone) / elsewhere | {} / {} |",
-            fmt(instructions(&int8, "products_ticks", steps), 0),
-            fmt(
-                i8s.zip(instructions(&int8, "products_ticks", steps))
+            fixed(instructions(int8, "products_ticks", steps), 0),
+            fixed(
+                i8s.zip(instructions(int8, "products_ticks", steps))
                     .map(|(all, products)| all - products),
                 0
             )
@@ -131,59 +213,82 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
         ),
         format!(
             "| | instructions per frame handled (int8 step + decode/encode) | {} |",
-            fmt(frame, 0)
+            fixed(instructions(int8, "frames_ticks", steps), 0)
         ),
+    ]
+}
+
+/// The rows of the int8 image behind the state estimator, each beside the plain image's
+/// figure where the difference is the estimator's cost.
+fn estimator_rows(m: &Measured) -> Vec<String> {
+    let (est, steps) = (&m.est, m.steps());
+    let est_step = per_step(est, "steps_ticks", steps);
+    let i8s = per_step(&m.int8, "steps_ticks", steps);
+    vec![
         format!(
             "| | behind the estimator ({}): flash .text / .rodata / total | {} / {} / {} (+{} B) |",
-            est_elf.file_name().and_then(|n| n.to_str()).unwrap_or("?"),
-            es.get(".text").copied().unwrap_or(0),
-            es.get(".rodata").copied().unwrap_or(0),
-            kib(est_flash),
-            est_flash.saturating_sub(flash)
+            m.est_image.file,
+            m.est_image.section(".text"),
+            m.est_image.section(".rodata"),
+            kib(m.est_image.flash),
+            m.est_image.flash.saturating_sub(m.image.flash)
         ),
         format!(
             "| | behind the estimator: int8 instructions per step, estimate + step + commanded | {} (+{}) |",
-            fmt(est_step, 0),
-            fmt(est_step.zip(i8s).map(|(e, p)| e - p), 0)
+            fixed(est_step, 0),
+            fixed(est_step.zip(i8s).map(|(e, p)| e - p), 0)
         ),
         format!(
             "| | behind the estimator: the estimator alone, estimate + commanded | {} |",
-            fmt(per_step_of(&est, "estimator_ticks"), 0)
+            fixed(per_step(est, "estimator_ticks", steps), 0)
         ),
         format!(
             "| | behind the estimator: instructions per frame handled (`Firmware::with_estimator`) | {} |",
-            fmt(instructions(&est, "frames_ticks", steps), 0)
+            fixed(instructions(est, "frames_ticks", steps), 0)
         ),
         format!(
             "| | behind the estimator: peak stack from reset, from_blob / step loop / frame | {} / {} / {} B |",
-            est_peak("from_blob_stack_bytes"),
-            est_peak("step_stack_bytes"),
-            est_peak("frame_stack_bytes")
+            figure(est, "from_blob_stack_bytes"),
+            figure(est, "step_stack_bytes"),
+            figure(est, "frame_stack_bytes")
         ),
         format!(
             "| | of which the caller's frame / step loop / frame alone; the estimator's state | {} / {} / {} B; {} B |",
-            est_peak("main_frame_bytes"),
-            est_peak("step_stack_bytes").saturating_sub(est_peak("main_frame_bytes")),
-            est_peak("frame_stack_bytes").saturating_sub(est_peak("main_frame_bytes")),
-            est_peak("estimator_state_bytes")
+            figure(est, "main_frame_bytes"),
+            alone(est, "step_stack_bytes"),
+            alone(est, "frame_stack_bytes"),
+            figure(est, "estimator_state_bytes")
         ),
         format!(
             "| | behind the estimator: RAM, static + peak stack | {} |",
-            kib(est_ram + est_stack)
+            kib(m.est_image.ram + peak_stack(est))
         ),
+    ]
+}
+
+/// The rows derived from the counts (microseconds at [`DERIVED_MHZ`]) and the SysTick
+/// calibration they rest on.
+fn derived_rows(m: &Measured) -> Vec<String> {
+    let (int8, steps) = (&m.int8, m.steps());
+    let est_step = per_step(&m.est, "steps_ticks", steps);
+    let (i8s, f32s) = (
+        per_step(int8, "steps_ticks", steps),
+        per_step(&m.f32, "steps_ticks", steps),
+    );
+    vec![
         format!(
             "| | derived: int8 step behind the estimator at {DERIVED_MHZ} MHz | {} µs |",
-            fmt(est_step.map(|v| v / DERIVED_MHZ), 0)
+            fixed(est_step.map(|v| v / DERIVED_MHZ), 0)
         ),
         format!(
             "| | derived: int8 / f32 step at {DERIVED_MHZ} MHz, 1 instruction per cycle | {} / {} µs |",
-            fmt(i8s.map(|v| v / DERIVED_MHZ), 0),
-            fmt(f32s.map(|v| v / DERIVED_MHZ), 0)
+            fixed(i8s.map(|v| v / DERIVED_MHZ), 0),
+            fixed(f32s.map(|v| v / DERIVED_MHZ), 0)
         ),
         format!(
             "| | SysTick calibration: instructions per tick | {} |",
-            fmt(
-                instructions(&int8, "calibration_ticks", 1.0).map(|v| v / int8
+            fixed(
+                instructions(int8, "calibration_ticks", 1.0).map(|v| v / int8
                     .get("calibration_ticks")
                     .copied()
                     .unwrap_or(1)
@@ -191,7 +296,7 @@ fn measure(root: &Path, board: &Board) -> Result<Vec<String>, String> {
                 2
             )
         ),
-    ])
+    ]
 }
 
 /// Builds and measures `boards` (all when empty) and prints the table.
@@ -208,7 +313,7 @@ pub fn run(root: &Path, boards: &[String]) -> Result<(), String> {
         .iter()
         .filter(|b| boards.is_empty() || boards.iter().any(|n| n == b.name))
     {
-        rows.extend(measure(root, board)?);
+        rows.extend(board_rows(board, &measure(root, board)?));
     }
     println!();
     for r in rows {

@@ -124,6 +124,20 @@ fn workspace_root() -> PathBuf {
     manifest.parent().unwrap_or(manifest).to_path_buf()
 }
 
+/// Runs `command` to its end: an error naming `program` when it cannot start, or quoting
+/// `shown` (its command line) when it exits non-zero. The one place xtask turns a child's
+/// exit status into an error, so every failed command reads the same.
+pub fn run_checked(command: &mut Command, program: &str, shown: &str) -> Result<(), String> {
+    let status = command
+        .status()
+        .map_err(|e| format!("cannot run {program}: {e}"))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("`{shown}` failed with {status}"))
+    }
+}
+
 /// Runs `cargo` with the given arguments in the workspace root, failing on a non-zero exit.
 fn cargo(root: &Path, args: &[&str]) -> Result<(), String> {
     cargo_env(root, args, &[])
@@ -132,18 +146,16 @@ fn cargo(root: &Path, args: &[&str]) -> Result<(), String> {
 /// As [`cargo`], with extra environment variables.
 fn cargo_env(root: &Path, args: &[&str], envs: &[(&str, &str)]) -> Result<(), String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
-    println!("xtask: cargo {}", args.join(" "));
-    let status = Command::new(&cargo)
-        .args(args)
-        .envs(envs.iter().copied())
-        .current_dir(root)
-        .status()
-        .map_err(|e| format!("cannot run {cargo}: {e}"))?;
-    if status.success() {
-        Ok(())
-    } else {
-        Err(format!("`cargo {}` failed with {status}", args.join(" ")))
-    }
+    let shown = format!("cargo {}", args.join(" "));
+    println!("xtask: {shown}");
+    run_checked(
+        Command::new(&cargo)
+            .args(args)
+            .envs(envs.iter().copied())
+            .current_dir(root),
+        &cargo,
+        &shown,
+    )
 }
 
 /// The main job: train with defaults, export both blobs, check parity in-process and over
@@ -152,7 +164,6 @@ fn demo(root: &Path) -> Result<(), String> {
     let started = std::time::Instant::now();
     let out = root.join("runs").join("demo");
     std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
-    let path = |name: &str| out.join(name).to_string_lossy().into_owned();
     cargo(
         root,
         &[
@@ -167,20 +178,46 @@ fn demo(root: &Path) -> Result<(), String> {
             "firmware",
         ],
     )?;
-    let bin = |name: &str| root.join("target").join("release").join(name);
     run(
-        &bin("trainer"),
-        &["all", "--force", "--run-dir", &path("")],
+        &release_bin(root, "trainer"),
+        &["all", "--force", "--run-dir", &in_dir(&out, "")],
         root,
     )?;
-    let (int8, f32_blob) = (path("policy-int8.blob"), path("policy-f32.blob"));
+    let int8 = in_dir(&out, "policy-int8.blob");
+    demo_parity(root, &out, &int8, &in_dir(&out, "policy-f32.blob"))?;
+    demo_faults(root, &out, &int8)?;
+    render::demo_gif(
+        &release_bin(root, "sim-harness"),
+        &int8,
+        &in_dir(&out, "episodes.gif"),
+        root,
+    );
+    footprint(root)?;
+    embedded_report::run(root, &["mps2-an386".to_string()])?;
+    print_summary(&out, started.elapsed().as_secs_f64())
+}
+
+/// A binary of the release build, by name (what each step of the demo runs).
+fn release_bin(root: &Path, name: &str) -> PathBuf {
+    root.join("target").join("release").join(name)
+}
+
+/// The path of `name` in the demo's run directory `out`, as a command-line argument.
+fn in_dir(out: &Path, name: &str) -> String {
+    out.join(name).to_string_lossy().into_owned()
+}
+
+/// The demo's parity checks of the int8 blob against the f32 one on the same episodes
+/// (seed 7): in-process, over the firmware-host link, and over the M4 board image under
+/// QEMU (built here, with the blob just trained in flash).
+fn demo_parity(root: &Path, out: &Path, int8: &str, f32_blob: &str) -> Result<(), String> {
     let parity = |controller: &str, episodes: &str, file: &str| {
         let args = [
             "parity",
             "--blob",
-            &int8,
+            int8,
             "--reference",
-            &f32_blob,
+            f32_blob,
             "--episodes",
             episodes,
             "--seed",
@@ -188,31 +225,39 @@ fn demo(root: &Path) -> Result<(), String> {
             "--controller",
             controller,
             "--out",
-            &path(file),
+            &in_dir(out, file),
         ];
-        run(&bin("sim-harness"), &args, root)
+        run(&release_bin(root, "sim-harness"), &args, root)
     };
     parity("inproc", "1000", "parity-inproc.json")?;
-    let exec = format!("exec:{} {int8}", bin("firmware-host").display());
+    let exec = format!(
+        "exec:{} {int8}",
+        release_bin(root, "firmware-host").display()
+    );
     parity(&exec, "200", "parity-link.json")?;
-    let board = embedded::demo_image(root, Path::new(&int8))?;
+    let board = embedded::demo_image(root, Path::new(int8))?;
     parity(
         &format!("qemu:mps2-an386:{}", board.display()),
         "1000",
         "parity-qemu.json",
-    )?;
+    )
+}
+
+/// The demo's fault sweep of the int8 blob: sensor noise, dropped and corrupted frames and
+/// latency, three levels each, into `faults/` of the run directory.
+fn demo_faults(root: &Path, out: &Path, int8: &str) -> Result<(), String> {
     run(
-        &bin("sim-harness"),
+        &release_bin(root, "sim-harness"),
         &[
             "faults",
             "--blob",
-            &int8,
+            int8,
             "--episodes",
             "40",
             "--seed",
             "7",
             "--out",
-            &path("faults"),
+            &in_dir(out, "faults"),
             "--noise",
             "0,1,2",
             "--drop",
@@ -223,11 +268,7 @@ fn demo(root: &Path) -> Result<(), String> {
             "0,1,3",
         ],
         root,
-    )?;
-    render::demo_gif(&bin("sim-harness"), &int8, &path("episodes.gif"), root);
-    footprint(root)?;
-    embedded_report::run(root, &["mps2-an386".to_string()])?;
-    print_summary(&out, started.elapsed().as_secs_f64())
+    )
 }
 
 /// Runs a built binary in the workspace root, failing on a non-zero exit.
@@ -242,22 +283,16 @@ fn run_with_env(
     envs: &[(&str, &Path)],
     root: &Path,
 ) -> Result<(), String> {
-    println!("xtask: {} {}", program.display(), args.join(" "));
-    let status = Command::new(program)
-        .args(args)
-        .envs(envs.iter().map(|(k, v)| (*k, v.as_os_str())))
-        .current_dir(root)
-        .status()
-        .map_err(|e| format!("cannot run {}: {e}", program.display()))?;
-    if status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "`{} {}` failed with {status}",
-            program.display(),
-            args.join(" ")
-        ))
-    }
+    let shown = format!("{} {}", program.display(), args.join(" "));
+    println!("xtask: {shown}");
+    run_checked(
+        Command::new(program)
+            .args(args)
+            .envs(envs.iter().map(|(k, v)| (*k, v.as_os_str())))
+            .current_dir(root),
+        &program.display().to_string(),
+        &shown,
+    )
 }
 
 /// Reads one number out of a JSON document by a path of keys (no JSON library needed: the
@@ -272,6 +307,8 @@ fn json_number(text: &str, key: &str) -> Option<f64> {
     rest[..end].parse().ok()
 }
 
+/// The demo's summary table, from the run's summary.json and the parity reports; every
+/// report but the QEMU one must be there (read before anything is printed).
 fn print_summary(out: &Path, seconds: f64) -> Result<(), String> {
     let read = |name: &str| {
         std::fs::read_to_string(out.join(name))
@@ -282,87 +319,121 @@ fn print_summary(out: &Path, seconds: f64) -> Result<(), String> {
         read("parity-inproc.json")?,
         read("parity-link.json")?,
     );
-    let n =
-        |text: &str, key: &str| json_number(text, key).map_or("?".to_string(), |v| format!("{v}"));
-    let pct = |text: &str, key: &str| {
-        json_number(text, key).map_or("?".to_string(), |v| format!("{:.1} %", 100.0 * v))
-    };
     println!();
     println!("| subsume demo ({seconds:.0} s) | |");
     println!("|---|---|");
-    println!(
-        "| training episodes (all stages) | {} |",
-        n(&summary, "train_episodes_total")
-    );
-    println!(
-        "| success, f32, {} eval episodes | {} |",
-        n(&summary, "eval_episodes"),
-        pct(&summary, "eval_success_rate")
-    );
-    println!(
-        "| success, int8 | {} |",
-        pct(&summary, "eval_success_rate_int8")
-    );
-    let secs = |text: &str, key: &str| {
-        json_number(text, key).map_or("?".to_string(), |v| format!("{v:.1}"))
-    };
-    println!(
-        "| trainer wall clock / simulator thread-seconds (training part) | {} s / {} s ({} s) |",
-        secs(&summary, "wall_clock_s"),
-        secs(&summary, "env_time_s"),
-        secs(&summary, "train_env_time_s")
-    );
-    println!(
-        "| int8 blob / f32 blob | {} B / {} B |",
-        n(&summary, "blob_bytes_int8"),
-        n(&summary, "blob_bytes_f32")
-    );
-    println!(
-        "| parity in-process: success f32 / int8 | {} / {} |",
-        pct(&inproc, "reference_success"),
-        pct(&inproc, "candidate_success")
-    );
-    println!(
-        "| parity in-process: behaviour agreement | {} |",
-        pct(&inproc, "behaviour_agreement")
-    );
-    println!(
-        "| parity in-process: success delta (passed) | {} pp ({}) |",
-        secs(&inproc, "success_delta_pp"),
-        inproc.contains("\"passed\": true")
-    );
-    println!(
-        "| parity over firmware-host: success f32 / int8 | {} / {} |",
-        pct(&link, "reference_success"),
-        pct(&link, "candidate_success")
-    );
-    println!(
-        "| parity over firmware-host: latency p50 / p99 | {} / {} µs |",
-        n(&link, "p50_us"),
-        n(&link, "p99_us")
-    );
+    print_training_rows(&summary);
+    print_link_rows(&inproc, &link);
     if let Ok(qemu) = read("parity-qemu.json") {
-        println!(
-            "| parity over qemu:mps2-an386 (Cortex-M4 UART), {} episodes: success f32 / int8 | {} / {} |",
-            n(&qemu, "episodes"),
-            pct(&qemu, "reference_success"),
-            pct(&qemu, "candidate_success")
-        );
-        println!(
-            "| parity over qemu:mps2-an386: behaviour agreement, success delta (passed) | {}, {} pp ({}) |",
-            pct(&qemu, "behaviour_agreement"),
-            secs(&qemu, "success_delta_pp"),
-            qemu.contains("\"passed\": true")
-        );
-        println!(
-            "| parity over qemu:mps2-an386: round trip p50 / p99 | {} / {} µs |",
-            n(&qemu, "p50_us"),
-            n(&qemu, "p99_us")
-        );
+        print_qemu_rows(&qemu);
     }
     println!();
     println!("Run directory, plots and parity reports: {}", out.display());
     Ok(())
+}
+
+/// `key` of the JSON document `text` as written (`?` when it is missing). This and the
+/// next two are how the summary prints a figure, one definition for every row.
+fn number(text: &str, key: &str) -> String {
+    json_number(text, key).map_or("?".to_string(), |v| format!("{v}"))
+}
+
+/// `key` of `text`, a fraction, as a percentage to a tenth (`?` when it is missing).
+fn percent(text: &str, key: &str) -> String {
+    json_number(text, key).map_or("?".to_string(), |v| format!("{:.1} %", 100.0 * v))
+}
+
+/// `key` of `text` to a tenth (`?` when it is missing).
+fn tenths(text: &str, key: &str) -> String {
+    json_number(text, key).map_or("?".to_string(), |v| format!("{v:.1}"))
+}
+
+/// Whether a parity report passed its thresholds.
+fn passed(report: &str) -> bool {
+    report.contains("\"passed\": true")
+}
+
+/// The rows of the trainer run, from its summary.json: episodes, success, clocks, blobs.
+/// (The summary table is printed in one function per report it reads.)
+fn print_training_rows(summary: &str) {
+    println!(
+        "| training episodes (all stages) | {} |",
+        number(summary, "train_episodes_total")
+    );
+    println!(
+        "| success, f32, {} eval episodes | {} |",
+        number(summary, "eval_episodes"),
+        percent(summary, "eval_success_rate")
+    );
+    println!(
+        "| success, int8 | {} |",
+        percent(summary, "eval_success_rate_int8")
+    );
+    println!(
+        "| trainer wall clock / simulator thread-seconds (training part) | {} s / {} s ({} s) |",
+        tenths(summary, "wall_clock_s"),
+        tenths(summary, "env_time_s"),
+        tenths(summary, "train_env_time_s")
+    );
+    println!(
+        "| int8 blob / f32 blob | {} B / {} B |",
+        number(summary, "blob_bytes_int8"),
+        number(summary, "blob_bytes_f32")
+    );
+}
+
+/// The success row every parity report gives (in-process, firmware-host, QEMU): the f32
+/// reference's and the int8 candidate's success rates.
+fn print_success_row(label: &str, report: &str) {
+    println!(
+        "| {label}: success f32 / int8 | {} / {} |",
+        percent(report, "reference_success"),
+        percent(report, "candidate_success")
+    );
+}
+
+/// The latency row of both linked parity reports (firmware-host, QEMU): median and 99th
+/// percentile.
+fn print_latency_row(label: &str, report: &str) {
+    println!(
+        "| {label} p50 / p99 | {} / {} µs |",
+        number(report, "p50_us"),
+        number(report, "p99_us")
+    );
+}
+
+/// The rows of the in-process parity report and of the one over the firmware-host link.
+fn print_link_rows(inproc: &str, link: &str) {
+    print_success_row("parity in-process", inproc);
+    println!(
+        "| parity in-process: behaviour agreement | {} |",
+        percent(inproc, "behaviour_agreement")
+    );
+    println!(
+        "| parity in-process: success delta (passed) | {} pp ({}) |",
+        tenths(inproc, "success_delta_pp"),
+        passed(inproc)
+    );
+    print_success_row("parity over firmware-host", link);
+    print_latency_row("parity over firmware-host: latency", link);
+}
+
+/// The rows of the parity report over the M4 board image under QEMU.
+fn print_qemu_rows(qemu: &str) {
+    print_success_row(
+        &format!(
+            "parity over qemu:mps2-an386 (Cortex-M4 UART), {} episodes",
+            number(qemu, "episodes")
+        ),
+        qemu,
+    );
+    println!(
+        "| parity over qemu:mps2-an386: behaviour agreement, success delta (passed) | {}, {} pp ({}) |",
+        percent(qemu, "behaviour_agreement"),
+        tenths(qemu, "success_delta_pp"),
+        passed(qemu)
+    );
+    print_latency_row("parity over qemu:mps2-an386: round trip", qemu);
 }
 
 /// Wall clock of each phase of `cargo xtask test`, printed at the end (also when a phase
@@ -398,88 +469,20 @@ fn test(root: &Path) -> Result<(), String> {
     result
 }
 
+/// The phases of `cargo xtask test`, in order; the first that fails ends the run.
 fn test_phases(root: &Path, phases: &mut Phases) -> Result<(), String> {
     phases.run("cargo fmt --check", || {
         cargo(root, &["fmt", "--all", "--", "--check"])
     })?;
-    phases.run("cargo clippy (workspace, all targets)", || {
-        cargo(
-            root,
-            &[
-                "clippy",
-                "--workspace",
-                "--all-targets",
-                "--",
-                "-D",
-                "warnings",
-            ],
-        )
-    })?;
+    phases.run("cargo clippy (workspace, all targets)", || clippy(root))?;
     phases.run("cargo test --workspace (with doc tests)", || {
         cargo(root, &["test", "--workspace"])
     })?;
     phases.run("int8-only builds (policy-core, policy-core-ffi)", || {
-        // policy-core as the int8 board image builds it: without the f32 engine.
-        cargo(
-            root,
-            &[
-                "test",
-                "-p",
-                "policy-core",
-                "--no-default-features",
-                "--test",
-                "precisions",
-            ],
-        )?;
-        // The C library without the f32 engine: f32 blobs refused by their own status
-        // code. (Its host C test, tests/c_host.rs, runs in `cargo test --workspace`: it
-        // builds the static library itself.)
-        cargo(
-            root,
-            &[
-                "test",
-                "-p",
-                "policy-core-ffi",
-                "--no-default-features",
-                "--test",
-                "precisions",
-            ],
-        )
+        int8_only_builds(root)
     })?;
-    // Builds that fail if policy-core's guarantees break: no reachable panic on the step
-    // path (no-panic, needs fat LTO), none in a whole no_std firmware image, and the
-    // footprint budgets (the bench exits non-zero when one is exceeded).
     phases.run("no-panic proofs (fat LTO, firmware image)", || {
-        cargo_env(
-            root,
-            &[
-                "run",
-                "--quiet",
-                "-p",
-                "policy-core",
-                "--release",
-                "--features",
-                "check-no-panic",
-                "--example",
-                "no_panic",
-            ],
-            &[
-                ("CARGO_PROFILE_RELEASE_LTO", "fat"),
-                ("CARGO_PROFILE_RELEASE_CODEGEN_UNITS", "1"),
-            ],
-        )?;
-        cargo(
-            root,
-            &[
-                "build",
-                "--quiet",
-                "--release",
-                "--features",
-                "panic-never",
-                "--manifest-path",
-                "policy-core/examples/firmware/Cargo.toml",
-            ],
-        )
+        no_panic_proofs(root)
     })?;
     phases.run("footprint budgets", || footprint(root))?;
     phases.run("Cortex-M images under QEMU", || embedded::test(root))?;
@@ -489,6 +492,88 @@ fn test_phases(root: &Path, phases: &mut Phases) -> Result<(), String> {
     phases.run("Python package (venv, maturin, pytest)", || {
         python::test(root)
     })
+}
+
+/// Clippy on the whole workspace, every target, warnings denied.
+fn clippy(root: &Path) -> Result<(), String> {
+    cargo(
+        root,
+        &[
+            "clippy",
+            "--workspace",
+            "--all-targets",
+            "--",
+            "-D",
+            "warnings",
+        ],
+    )
+}
+
+/// The tests of the precisions without policy-core's f32 engine, as the int8 board image
+/// and an int8-only C library build it (`cargo test --workspace` has the engine on).
+fn int8_only_builds(root: &Path) -> Result<(), String> {
+    // policy-core as the int8 board image builds it: without the f32 engine.
+    cargo(
+        root,
+        &[
+            "test",
+            "-p",
+            "policy-core",
+            "--no-default-features",
+            "--test",
+            "precisions",
+        ],
+    )?;
+    // The C library without the f32 engine: f32 blobs refused by their own status
+    // code. (Its host C test, tests/c_host.rs, runs in `cargo test --workspace`: it
+    // builds the static library itself.)
+    cargo(
+        root,
+        &[
+            "test",
+            "-p",
+            "policy-core-ffi",
+            "--no-default-features",
+            "--test",
+            "precisions",
+        ],
+    )
+}
+
+/// Builds that fail if policy-core's guarantees break: no reachable panic on the step
+/// path (no-panic, needs fat LTO) and none in a whole no_std firmware image. (The
+/// footprint budgets, the third such check, are [`footprint`].)
+fn no_panic_proofs(root: &Path) -> Result<(), String> {
+    cargo_env(
+        root,
+        &[
+            "run",
+            "--quiet",
+            "-p",
+            "policy-core",
+            "--release",
+            "--features",
+            "check-no-panic",
+            "--example",
+            "no_panic",
+        ],
+        &[
+            ("CARGO_PROFILE_RELEASE_LTO", "fat"),
+            ("CARGO_PROFILE_RELEASE_CODEGEN_UNITS", "1"),
+        ],
+    )?;
+    cargo(
+        root,
+        &[
+            "build",
+            "--quiet",
+            "--release",
+            "--features",
+            "panic-never",
+            "--manifest-path",
+            "policy-core/examples/firmware/Cargo.toml",
+        ],
+    )
 }
 
 /// The C library for Cortex-M (`thumbv7em-none-eabihf`, int8-only too, and

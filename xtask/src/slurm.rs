@@ -26,17 +26,11 @@ fn first_line(program: &str, args: &[&str]) -> Option<String> {
 }
 
 fn run(program: &str, args: &[&str]) -> Result<(), String> {
-    let status = Command::new(program)
-        .args(args)
-        .status()
-        .map_err(|e| format!("cannot run {program}: {e}"))?;
-    match status.success() {
-        true => Ok(()),
-        false => Err(format!(
-            "`{program} {}` failed with {status}",
-            args.join(" ")
-        )),
-    }
+    crate::run_checked(
+        Command::new(program).args(args),
+        program,
+        &format!("{program} {}", args.join(" ")),
+    )
 }
 
 /// The single node's configuration: this host, its cores and memory, one partition.
@@ -93,17 +87,13 @@ pub fn setup() -> Result<(), String> {
         run("apt-get", &["update", "-q"])?;
         let mut install = vec!["install", "-y", "--no-install-recommends"];
         install.extend(PACKAGES);
-        let status = Command::new("apt-get")
-            .args(&install)
-            .env("DEBIAN_FRONTEND", "noninteractive")
-            .status()
-            .map_err(|e| format!("cannot run apt-get: {e}"))?;
-        if !status.success() {
-            return Err(format!(
-                "`apt-get {}` failed with {status}",
-                install.join(" ")
-            ));
-        }
+        crate::run_checked(
+            Command::new("apt-get")
+                .args(&install)
+                .env("DEBIAN_FRONTEND", "noninteractive"),
+            "apt-get",
+            &format!("apt-get {}", install.join(" ")),
+        )?;
     }
     if !is_root {
         return Err("starting slurmctld, slurmd and munged needs root".into());

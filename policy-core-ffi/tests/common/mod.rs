@@ -1,11 +1,16 @@
-//! Shared test helpers: policy-core's golden blobs, its input generator, aligned memory,
-//! and blob surgery (a value changed in place, the CRC re-sealed, as policy-core's
-//! `tests/mutated_blobs.rs` does).
+//! Shared test helpers: policy-core's golden blobs, its input generator (policy-core's own
+//! file), aligned memory, and blob surgery (a value changed in place, the CRC re-sealed, as
+//! policy-core's `tests/mutated_blobs.rs` does).
 #![allow(dead_code)]
 
 use std::path::PathBuf;
 
 use policy_core::blob::{self, CRC_LEN};
+
+/// policy-core's test generator and its `tests/step_semantics.rs` input (`rng::obs`), the
+/// same file, so that inputs are the same on both sides of the C ABI.
+#[path = "../../../policy-core/tests/common/rng.rs"]
+pub mod rng;
 
 /// policy-core's golden blobs (`policy-core/tests/data`, FORMAT.md "Golden vectors"):
 /// every kind and precision the exporter writes.
@@ -25,35 +30,6 @@ pub fn blob_path(name: &str) -> PathBuf {
 
 pub fn read(name: &str) -> Vec<u8> {
     std::fs::read(blob_path(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
-}
-
-/// SplitMix64, as policy-core's tests use it, so inputs are the same everywhere.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    pub fn normal(&mut self) -> f64 {
-        let (u1, u2) = (1.0 - self.unit(), self.unit());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
-
-/// policy-core's `tests/step_semantics.rs` input: 28 values `0.4·N(0,1)`.
-pub fn obs(seed: u64) -> [f32; 28] {
-    let mut r = Rng::new(seed);
-    std::array::from_fn(|_| (r.normal() * 0.4) as f32)
 }
 
 /// Memory for a policy object, aligned more than any target needs.
