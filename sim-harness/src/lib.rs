@@ -26,6 +26,14 @@ pub mod scene;
 pub mod seeds;
 pub mod stats;
 
+/// Threads a command runs on: those asked for, else every core (results never depend on
+/// the number, only speed).
+pub fn threads(requested: Option<usize>) -> usize {
+    requested
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1)
+}
+
 pub use env::{FetchEnv, InitialConditions, Observation, RewardKind, SimFault, Step, Task};
 pub use error::{BlobRole, RunError, SimError};
 pub use scene::{Object, Scene};

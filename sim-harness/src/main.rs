@@ -68,7 +68,9 @@ struct ConditionsArgs {
     perturb: String,
     #[arg(long, default_value_t = 200)]
     episodes: usize,
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the episodes: the same as `trainer eval --seed` (the run's evaluation
+    /// episodes).
+    #[arg(long, default_value_t = 1)]
     seed: u64,
     #[arg(long)]
     out: PathBuf,
@@ -76,8 +78,9 @@ struct ConditionsArgs {
     task: String,
     #[arg(long, default_value = "cube")]
     object: String,
-    #[arg(long, default_value_t = 2)]
-    threads: usize,
+    /// Worker threads [default: every core; results do not depend on it].
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 /// One profile's line of conditions.json.
@@ -112,7 +115,9 @@ struct ParityArgs {
     reference: PathBuf,
     #[arg(long, default_value_t = 1000)]
     episodes: usize,
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the episodes: the same as `trainer eval --seed` (the run's evaluation
+    /// episodes).
+    #[arg(long, default_value_t = 1)]
     seed: u64,
     #[arg(long)]
     out: PathBuf,
@@ -132,7 +137,9 @@ struct FaultsArgs {
     blob: PathBuf,
     #[arg(long, default_value_t = 20)]
     episodes: usize,
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the episodes: the same as `trainer eval --seed` (the run's evaluation
+    /// episodes).
+    #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Output directory (created if missing).
     #[arg(long)]
@@ -174,9 +181,10 @@ struct RunArgs {
     /// Reply deadline per control step, milliseconds (wall clock).
     #[arg(long, default_value_t = 200)]
     deadline_ms: u64,
-    /// Worker threads (each with its own link; serial uses one).
-    #[arg(long, default_value_t = 2)]
-    threads: usize,
+    /// Worker threads, each with its own link (serial uses one) [default: every core;
+    /// results do not depend on it].
+    #[arg(long)]
+    threads: Option<usize>,
     #[command(flatten)]
     conditions: sim_harness::conditions::ConditionArgs,
 }
@@ -232,7 +240,7 @@ fn parity_cmd(args: ParityArgs) -> Result<ExitCode, RunError> {
         controller: &controller,
         link: run.link(),
         conditions: &conditions,
-        threads: run.threads,
+        threads: sim_harness::threads(run.threads),
         thresholds: Thresholds {
             max_delta_pp: args.max_delta_pp,
             min_agreement: args.min_agreement,
@@ -285,7 +293,7 @@ fn faults_cmd(args: FaultsArgs) -> Result<ExitCode, RunError> {
         conditions: &conditions,
         faults: Faults::default(),
         fault_seed: args.fault_seed.unwrap_or(args.seed),
-        threads: run.threads,
+        threads: sim_harness::threads(run.threads),
     };
     let levels: Vec<(FaultKind, Vec<f64>)> = [
         (FaultKind::Noise, args.noise),
@@ -331,7 +339,14 @@ fn conditions_cmd(args: ConditionsArgs) -> Result<ExitCode, RunError> {
     for profile in profiles {
         let conditions = Conditions::new(profile.clone(), perturbation, object);
         let make = || PolicyController::new(policy, Sequencing::Arbiter);
-        let results = run_episodes_in(&scene, task, &seeds, args.threads, make, &conditions)?;
+        let results = run_episodes_in(
+            &scene,
+            task,
+            &seeds,
+            sim_harness::threads(args.threads),
+            make,
+            &conditions,
+        )?;
         let ok = results.iter().filter(|r| r.success).count();
         let mut first: Vec<usize> = results
             .iter()

@@ -5,8 +5,9 @@
 //!
 //! - Training and evaluation episodes of a trainer run come from one SplitMix64 sequence:
 //!   training uses the even indices, evaluation the odd ones, so they never share a seed.
-//! - Harness runs (parity, fault sweeps) draw their episode seeds from ChaCha8, so the same
-//!   `--seed` gives the same episodes in every harness command.
+//! - Harness runs (parity, fault sweeps, renders) run a trainer run's evaluation episodes,
+//!   so the same `--seed` gives the same episodes in every harness command and in
+//!   `trainer eval`.
 //! - Named streams ([`Stream`]) separate generators that start from the same run seed.
 
 use policy_core::splitmix;
@@ -81,11 +82,11 @@ pub fn eval_episode_seed(run_seed: u64, i: usize) -> u64 {
     episode_seed(run_seed, 2 * i as u64 + 1)
 }
 
-/// The seeds of episodes `0..n` of a harness run seeded `seed` (shared by parity and fault
-/// sweeps, so the same `--seed` means the same episodes).
+/// The seeds of episodes `0..n` of a harness run seeded `seed`: the evaluation episodes
+/// of a trainer run with that seed, so `sim-harness parity --seed S` and
+/// `trainer eval --seed S` run the same episodes.
 pub fn harness_episode_seeds(seed: u64, n: usize) -> Vec<u64> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..n).map(|_| rng.random()).collect()
+    (0..n).map(|i| eval_episode_seed(seed, i)).collect()
 }
 
 /// Seed of the fault draws of the episode seeded `episode`, in a run with `fault_seed`.
@@ -137,5 +138,17 @@ mod tests {
         let long = harness_episode_seeds(9, 10);
         assert_eq!(harness_episode_seeds(9, 4), long[..4]);
         assert_ne!(harness_episode_seeds(10, 4), long[..4]);
+    }
+
+    #[test]
+    fn a_harness_run_runs_the_evaluation_episodes_of_a_trainer_run_with_its_seed() {
+        let harness = harness_episode_seeds(5, 6);
+        let trainer: Vec<u64> = (0..6).map(|i| eval_episode_seed(5, i)).collect();
+        assert_eq!(harness, trainer);
+        assert!(
+            harness
+                .iter()
+                .all(|s| (0..100).all(|i| train_episode_seed(5, i) != *s))
+        );
     }
 }

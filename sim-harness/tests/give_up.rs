@@ -21,9 +21,10 @@ fn giving_up_keeps_the_serial_prefix_up_to_the_deciding_failure() {
     let policy = Policy::from_blob(&blob).unwrap();
     let make = || PolicyController::new(policy, Sequencing::Arbiter);
     let scene = common::scene(Object::Cube);
-    // The harsh profile makes the test blob fail often, but not always.
+    // The harsh profile makes the test blob fail often, but not always (on these seeds:
+    // the assertion below checks it).
     let conditions = Conditions::new(Profile::harsh(), Perturbation::None, Object::Cube);
-    let seeds = harness_episode_seeds(11, 24);
+    let seeds = harness_episode_seeds(1, 24);
     let serial = run_episodes_in(scene, Task::Rotated, &seeds, 1, make, &conditions).unwrap();
     let failures: Vec<usize> = (0..serial.len()).filter(|&i| !serial[i].success).collect();
     assert!(

@@ -7,7 +7,6 @@ use sim_harness::conditions::{Perturbation, Profile};
 use sim_harness::link::{ControllerSpec, LinkOptions};
 use sim_harness::linked::{self, Faults, RunConfig};
 use sim_harness::rollout::{Conditions, PolicyController, Sequencing, run_episodes_in};
-use sim_harness::seeds::harness_episode_seeds;
 use sim_harness::{Object, Task};
 
 mod common;
@@ -18,6 +17,14 @@ fn deployed_int8() -> Vec<u8> {
         "/../policy-core/tests/data/deployed-int8.blob"
     );
     std::fs::read(path).unwrap()
+}
+
+/// The four episode seeds the fingerprint below was measured on: the harness's seeds for
+/// `--seed 7` before harness runs ran the trainer's evaluation episodes.
+fn fingerprinted_seeds() -> Vec<u64> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    (0..4).map(|_| rng.random()).collect()
 }
 
 fn run(blob: &[u8], controller: &ControllerSpec, conditions: &Conditions) -> linked::Run {
@@ -32,7 +39,7 @@ fn run(blob: &[u8], controller: &ControllerSpec, conditions: &Conditions) -> lin
         fault_seed: 7,
         threads: 1,
     };
-    linked::run_linked(&cfg, &harness_episode_seeds(7, 4)).unwrap()
+    linked::run_linked(&cfg, &fingerprinted_seeds()).unwrap()
 }
 
 /// FNV-1a over the bits of every input and action of every episode.
@@ -67,7 +74,7 @@ fn an_ideal_linked_run_is_the_old_path_bit_for_bit() {
 fn linked_runs_under_a_profile_equal_the_in_process_rollout_under_it() {
     let blob = deployed_int8();
     let policy = Policy::from_blob(&blob).unwrap();
-    let seeds = harness_episode_seeds(7, 4);
+    let seeds = fingerprinted_seeds();
     for c in [
         Conditions::ideal(Object::Cube),
         conditions(Profile::realistic(), Perturbation::Knock),

@@ -476,7 +476,12 @@ fn test_phases(root: &Path, phases: &mut Phases) -> Result<(), String> {
     })?;
     phases.run("cargo clippy (workspace, all targets)", || clippy(root))?;
     phases.run("cargo test --workspace (with doc tests)", || {
-        cargo(root, &["test", "--workspace"])
+        let library_path = doc_test_library_path(root);
+        cargo_env(
+            root,
+            &["test", "--workspace"],
+            &[("LD_LIBRARY_PATH", &library_path)],
+        )
     })?;
     phases.run("int8-only builds (policy-core, policy-core-ffi)", || {
         int8_only_builds(root)
@@ -492,6 +497,19 @@ fn test_phases(root: &Path, phases: &mut Phases) -> Result<(), String> {
     phases.run("Python package (venv, maturin, pytest)", || {
         python::test(root)
     })
+}
+
+/// `LD_LIBRARY_PATH` for `cargo test` with the provisioned MuJoCo first: doc tests run
+/// from a temporary directory, where the `$ORIGIN`-relative rpaths of `.cargo/config.toml`
+/// reach nothing, so the sim-harness examples find libmujoco only through this.
+fn doc_test_library_path(root: &Path) -> String {
+    let mujoco = std::env::var("MUJOCO_DYNAMIC_LINK_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| root.join(".deps/mujoco/lib"));
+    match std::env::var("LD_LIBRARY_PATH") {
+        Ok(rest) if !rest.is_empty() => format!("{}:{rest}", mujoco.display()),
+        _ => mujoco.display().to_string(),
+    }
 }
 
 /// Clippy on the whole workspace, every target, warnings denied.

@@ -23,8 +23,8 @@ pub struct RenderArgs {
     pub task: String,
     #[arg(long, default_value = "cube")]
     pub object: String,
-    /// Episode seeds are the harness's (the same `--seed` as `parity` and `faults`).
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the episodes: the same as `parity`, `faults` and `trainer eval --seed`.
+    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     #[arg(long, default_value_t = 3)]
     pub episodes: usize,

@@ -15,9 +15,7 @@ use sim_harness::{Object, Task};
 /// Threads a command runs on: those asked for, else every core (results never depend on
 /// it, only speed).
 pub fn threads(requested: Option<usize>) -> usize {
-    requested
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1)
+    sim_harness::threads(requested)
 }
 
 /// Options of the commands that evaluate on a task without training.
