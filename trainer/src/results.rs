@@ -62,18 +62,21 @@ fn targets(rows: &[Row]) -> Vec<(&'static str, String, bool)> {
         .iter()
         .filter(|r| !matches!(r.status, Status::Pending | Status::Running))
         .count();
+    // A seed that ran without shipping has no figure: it misses the target.
     let worst = |get: fn(&Row) -> Option<f64>| {
         let v = values(get);
-        // A seed that ran without shipping has no figure: it misses the target.
-        let shipped_all = v.len() == ran;
-        (v.iter().copied().reduce(f64::min), shipped_all)
+        (v.iter().copied().reduce(f64::min), ran - v.len())
     };
-    let (f32_min, f32_all) = worst(|r| r.f32_success);
-    let (int8_min, int8_all) = worst(|r| r.int8_success);
+    let (f32_min, f32_unshipped) = worst(|r| r.f32_success);
+    let (int8_min, int8_unshipped) = worst(|r| r.int8_success);
     let episodes = values(|r| r.episodes_total.map(|e| e as f64));
     let max_episodes = episodes.iter().copied().reduce(f64::max);
     let failed = rows.iter().filter(|r| r.status == Status::Failed).count();
     let pct = |x: Option<f64>| x.map_or("–".into(), |x| format!("{:.1} %", 100.0 * x));
+    let worst_text = |x: Option<f64>, unshipped: usize| match unshipped {
+        0 => format!("worst {}", pct(x)),
+        n => format!("worst {} of those that shipped; {n} shipped none", pct(x)),
+    };
     let secs = |x: Option<f64>| x.map_or("–".into(), |x| format!("{x:.0} s"));
     let count = |x: Option<f64>| x.map_or("–".into(), |x| format!("{x:.0}"));
     let median_train = median(&values(|r| r.train_wall_clock_s));
@@ -82,13 +85,13 @@ fn targets(rows: &[Row]) -> Vec<(&'static str, String, bool)> {
     vec![
         (
             "f32 ≥ 99 % on every seed",
-            format!("worst {}", pct(f32_min)),
-            f32_all && f32_min.is_some_and(|x| x >= 0.99),
+            worst_text(f32_min, f32_unshipped),
+            f32_unshipped == 0 && f32_min.is_some_and(|x| x >= 0.99),
         ),
         (
             "int8 ≥ 99 % on every seed",
-            format!("worst {}", pct(int8_min)),
-            int8_all && int8_min.is_some_and(|x| x >= 0.99),
+            worst_text(int8_min, int8_unshipped),
+            int8_unshipped == 0 && int8_min.is_some_and(|x| x >= 0.99),
         ),
         (
             "training episodes ≤ 1,000 on every seed",
