@@ -233,6 +233,43 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// The card's table rows of the shipped blobs: name, size and SHA-256 of each precision.
+fn blob_rows(models: &Path, name: &str) -> Result<String> {
+    let mut md = String::new();
+    for precision in PRECISIONS {
+        let path = models.join(format!("{name}-{precision}.blob"));
+        let bytes = std::fs::read(&path).map_err(TrainError::io(&path))?;
+        let _ = writeln!(
+            md,
+            "| `{name}-{precision}.blob` | {} | `{}` |",
+            bytes.len(),
+            sha256_hex(&bytes)
+        );
+    }
+    Ok(md)
+}
+
+/// The card's table rows of success under each condition profile, f32 beside int8, from
+/// the evaluation reports beside the blobs.
+fn profile_rows(models: &Path, name: &str) -> Result<String> {
+    let mut md = String::new();
+    for profile in CARD_PROFILES {
+        let mut cells = Vec::new();
+        for precision in PRECISIONS {
+            let r = eval_report(models, name, precision, profile)?;
+            cells.push(format!(
+                "{:.1} % ({:.1}–{:.1}) of {}",
+                100.0 * r.success_rate,
+                100.0 * r.ci95[0],
+                100.0 * r.ci95[1],
+                r.episodes
+            ));
+        }
+        let _ = writeln!(md, "| {profile} | {} | {} |", cells[0], cells[1]);
+    }
+    Ok(md)
+}
+
 /// The card of shipped model `name` (`models/NAME.md`), generated from the files beside it:
 /// the run's `NAME.summary.json` and `NAME.config.toml`, the blobs `NAME-f32.blob` and
 /// `NAME-int8.blob`, and their evaluations `NAME-PRECISION.PROFILE.json`.
@@ -283,16 +320,7 @@ pub fn model_card(models: &Path, name: &str) -> Result<String> {
         evidence("heads_evidence"),
         evidence("choreographer_evidence"),
     );
-    for precision in PRECISIONS {
-        let path = models.join(format!("{name}-{precision}.blob"));
-        let bytes = std::fs::read(&path).map_err(TrainError::io(&path))?;
-        let _ = writeln!(
-            md,
-            "| `{name}-{precision}.blob` | {} | `{}` |",
-            bytes.len(),
-            sha256_hex(&bytes)
-        );
-    }
+    md.push_str(&blob_rows(models, name)?);
     let _ = write!(
         md,
         "\nSuccess on the run's 1,000 final evaluation episodes under each condition profile\n\
@@ -300,20 +328,7 @@ pub fn model_card(models: &Path, name: &str) -> Result<String> {
          --profile PROFILE`), with the 95 % Wilson interval:\n\n\
          | profile | f32 | int8 |\n|---|---|---|\n"
     );
-    for profile in CARD_PROFILES {
-        let mut cells = Vec::new();
-        for precision in PRECISIONS {
-            let r = eval_report(models, name, precision, profile)?;
-            cells.push(format!(
-                "{:.1} % ({:.1}–{:.1}) of {}",
-                100.0 * r.success_rate,
-                100.0 * r.ci95[0],
-                100.0 * r.ci95[1],
-                r.episodes
-            ));
-        }
-        let _ = writeln!(md, "| {profile} | {} | {} |", cells[0], cells[1]);
-    }
+    md.push_str(&profile_rows(models, name)?);
     if summary["profile"]["name"].as_str() == Some("ideal") {
         md.push_str(
             "\nTrained under `ideal` conditions, it is not meant for sensor noise and latency:\n\

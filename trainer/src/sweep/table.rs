@@ -286,11 +286,34 @@ pub fn summary_table(rows: &[Row]) -> String {
 /// over every seed that has run, then the knocked figure, the count of failed seeds, the
 /// thread checks and the failed seeds' errors.
 pub fn summary(rows: &[Row]) -> String {
-    let mut md = String::new();
     let done: Vec<&Row> = rows
         .iter()
         .filter(|r| !matches!(r.status, Status::Pending | Status::Running))
         .collect();
+    let mut md = distribution_rows(&done);
+    md.push_str(&knocked_line(&done));
+    let judged: Vec<bool> = done
+        .iter()
+        .filter_map(|r| r.final_inside_evidence)
+        .collect();
+    let failed = rows.iter().filter(|r| r.status == Status::Failed).count();
+    let _ = writeln!(
+        md,
+        "\n{} of {} seeds have run, {failed} of them failed (the summary rows are over every \
+         seed that ran). The final evaluation lies inside the stopping evidence's 95 % \
+         interval on {} of {} judged seeds.",
+        done.len(),
+        rows.len(),
+        judged.iter().filter(|inside| **inside).count(),
+        judged.len()
+    );
+    md.push_str(&verdict_lines(rows));
+    md
+}
+
+/// The min / 5th percentile / median / max rows over the seeds that ran.
+fn distribution_rows(done: &[&Row]) -> String {
+    let mut md = String::new();
     for (name, pick) in [
         (
             "min",
@@ -313,37 +336,32 @@ pub fn summary(rows: &[Row]) -> String {
             cells[0], cells[1], cells[2], cells[3], cells[4], cells[5]
         );
     }
+    md
+}
+
+/// The knocked int8 figure over the seeds that measured it (empty when none did).
+fn knocked_line(done: &[&Row]) -> String {
     let knocked: Vec<f64> = done.iter().filter_map(|r| r.int8_knocked_success).collect();
-    if let (Some(lo), Some(mid), Some(hi)) = (
+    let (Some(lo), Some(mid), Some(hi)) = (
         knocked.iter().copied().reduce(f64::min),
         median(&knocked),
         knocked.iter().copied().reduce(f64::max),
-    ) {
-        let _ = writeln!(
-            md,
-            "\nint8 on the final episodes, each knocked after the lift ({} seeds): {} / {} / {} \
-             (min / median / max).",
-            knocked.len(),
-            percent(Some(lo)),
-            percent(Some(mid)),
-            percent(Some(hi))
-        );
-    }
-    let judged: Vec<bool> = done
-        .iter()
-        .filter_map(|r| r.final_inside_evidence)
-        .collect();
-    let failed = rows.iter().filter(|r| r.status == Status::Failed).count();
-    let _ = writeln!(
-        md,
-        "\n{} of {} seeds have run, {failed} of them failed (the summary rows are over every \
-         seed that ran). The final evaluation lies inside the stopping evidence's 95 % \
-         interval on {} of {} judged seeds.",
-        done.len(),
-        rows.len(),
-        judged.iter().filter(|inside| **inside).count(),
-        judged.len()
-    );
+    ) else {
+        return String::new();
+    };
+    format!(
+        "\nint8 on the final episodes, each knocked after the lift ({} seeds): {} / {} / {} \
+         (min / median / max).\n",
+        knocked.len(),
+        percent(Some(lo)),
+        percent(Some(mid)),
+        percent(Some(hi))
+    )
+}
+
+/// One line per thread check and per failed seed.
+fn verdict_lines(rows: &[Row]) -> String {
+    let mut md = String::new();
     for r in rows.iter() {
         if let Some(identical) = r.threads_identical {
             let verdict = if identical {
