@@ -51,87 +51,97 @@ pub struct CompareConfig {
 /// # Errors
 /// A simulator, tensor, evaluation or write error (naming the file).
 pub fn compare(config: &CompareConfig, out: &Path) -> Result<Vec<CompareRow>> {
-    let CompareConfig {
-        task,
-        object,
-        seeds,
-        ref bc,
-        eval_every,
-        eval_episodes,
-        final_episodes,
-        threads,
-    } = *config;
     let plots = out.join("plots");
     std::fs::create_dir_all(&plots).map_err(TrainError::io(&plots))?;
-    let scene = Scene::load(object)?;
+    let scene = Scene::load(config.object)?;
     let expert = Expert::new(
-        object,
+        config.object,
         scene.initial().height_offset,
         ExpertConfig::default(),
     );
     let mut rows = Vec::new();
     for strategy in Strategy::ALL {
-        for seed in seeds.seeds() {
-            let (kind, sequencing) = match strategy {
-                Strategy::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
-                _ => (ModelKind::Behaviours, Sequencing::Expert(expert)),
-            };
-            let blob = |model: &Model| -> Result<Vec<u8>> {
-                let meta = Meta::untrained(task.name(), object.name(), OBS_CLIP);
-                let checkpoint = model.checkpoint(kind, meta)?;
-                Ok(export::encode(&checkpoint, Precision::F32)?)
-            };
-            let evaluation = |episodes| Evaluation {
-                scene: &scene,
-                task,
-                sequencing,
-                seed,
-                episodes,
-                offset: 0,
-                threads,
-                profile: Profile::ideal(),
-                perturbation: sim_harness::conditions::Perturbation::None,
-            };
-            let hook = |model: &Model, _head: Head| -> Result<f64> {
-                Ok(evaluation(eval_episodes)
-                    .report(&blob(model)?)?
-                    .success_rate)
-            };
-            let mut trainer = BcTrainer::new(BcSetup {
-                scene: &scene,
-                task,
-                strategy,
-                config: bc.clone(),
-                expert,
-                seed,
-                profile: Profile::ideal(),
-                perturbation: Perturbation::None,
-                ideal_share: 0.0,
-            })?;
-            trainer.train(&BcHooks::eval(eval_every, &hook), None)?;
-            let final_success = evaluation(final_episodes)
-                .report(&blob(&trainer.model)?)?
-                .success_rate;
-            let mut curve: Vec<(usize, f64)> =
-                trainer.evaluations.iter().map(|e| (e.0, e.2)).collect();
-            curve.push((trainer.episodes_used, final_success));
-            eprintln!(
-                "compare: {} seed {seed}: {:.1} % after {} episodes",
-                strategy.name(),
-                100.0 * final_success,
-                trainer.episodes_used
-            );
-            rows.push(CompareRow {
-                strategy: strategy.name().into(),
-                seed,
-                train_episodes: trainer.episodes_used,
-                final_success,
-                curve,
-            });
+        for seed in config.seeds.seeds() {
+            rows.push(compare_one(config, (&scene, expert), strategy, seed)?);
         }
     }
-    write_outputs(&rows, task, object, out)?;
+    write_outputs(&rows, config.task, config.object, out)?;
     Ok(rows)
+}
+
+/// One strategy on one seed: behaviour cloning with periodic evaluations (the learning
+/// curve), then the final evaluation.
+fn compare_one(
+    config: &CompareConfig,
+    (scene, expert): (&Scene, Expert),
+    strategy: Strategy,
+    seed: u64,
+) -> Result<CompareRow> {
+    let CompareConfig {
+        task,
+        object,
+        ref bc,
+        eval_every,
+        eval_episodes,
+        final_episodes,
+        threads,
+        ..
+    } = *config;
+    let (kind, sequencing) = match strategy {
+        Strategy::EndToEnd => (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd)),
+        _ => (ModelKind::Behaviours, Sequencing::Expert(expert)),
+    };
+    let blob = |model: &Model| -> Result<Vec<u8>> {
+        let meta = Meta::untrained(task.name(), object.name(), OBS_CLIP);
+        let checkpoint = model.checkpoint(kind, meta)?;
+        Ok(export::encode(&checkpoint, Precision::F32)?)
+    };
+    let evaluation = |episodes| Evaluation {
+        scene,
+        task,
+        sequencing,
+        seed,
+        episodes,
+        offset: 0,
+        threads,
+        profile: Profile::ideal(),
+        perturbation: sim_harness::conditions::Perturbation::None,
+    };
+    let hook = |model: &Model, _head: Head| -> Result<f64> {
+        Ok(evaluation(eval_episodes)
+            .report(&blob(model)?)?
+            .success_rate)
+    };
+    let mut trainer = BcTrainer::new(BcSetup {
+        scene,
+        task,
+        strategy,
+        config: bc.clone(),
+        expert,
+        seed,
+        profile: Profile::ideal(),
+        perturbation: Perturbation::None,
+        ideal_share: 0.0,
+    })?;
+    trainer.train(&BcHooks::eval(eval_every, &hook), None)?;
+    let final_success = evaluation(final_episodes)
+        .report(&blob(&trainer.model)?)?
+        .success_rate;
+    let mut curve: Vec<(usize, f64)> = trainer.evaluations.iter().map(|e| (e.0, e.2)).collect();
+    curve.push((trainer.episodes_used, final_success));
+    eprintln!(
+        "compare: {} seed {seed}: {:.1} % after {} episodes",
+        strategy.name(),
+        100.0 * final_success,
+        trainer.episodes_used
+    );
+    Ok(CompareRow {
+        strategy: strategy.name().into(),
+        seed,
+        train_episodes: trainer.episodes_used,
+        final_success,
+        curve,
+    })
 }
 
 /// One row of compare.csv (success with four decimals, as the table always had).
