@@ -214,39 +214,7 @@ pub fn sweep(
         })?,
         false => Submissions::default(),
     };
-    let mut states = std::collections::HashMap::new();
-    for job in &submissions.jobs {
-        for (task, state) in task_states(&job.job_id) {
-            states.insert(job.first + task, state);
-        }
-    }
-    let mut rows = Vec::new();
-    let mut open = Vec::new();
-    for seed in config.seeds.seeds() {
-        let summary = config.out.join(format!("seed-{seed}/summary.json"));
-        if let Ok(summary) = read_json::<RunSummary>(&summary) {
-            let mut row = super::finished_row(config, seed, &commit, &summary);
-            row.action = Action::Skipped;
-            rows.push(row);
-            continue;
-        }
-        let submitted = submissions.jobs.iter().any(|j| j.seeds.contains(&seed));
-        let mut row = Row::pending(seed);
-        match (submitted, states.get(&seed)) {
-            (_, Some(TaskState::Pending)) => {}
-            (_, Some(TaskState::Running)) => row.status = Status::Running,
-            (true, ended) => {
-                let why = match ended {
-                    Some(TaskState::Ended(state)) => state.clone(),
-                    _ => "gone".to_owned(),
-                };
-                row = row.failed(&SlurmTaskEnded { seed, state: why });
-                open.push(seed);
-            }
-            (false, _) => open.push(seed),
-        }
-        rows.push(row);
-    }
+    let (mut rows, open) = collect(config, &commit, &submissions);
     write_reports(&config.out, &rows)?;
     if open.is_empty() || slurm.collect_only {
         return Ok((rows, None));
@@ -277,6 +245,45 @@ pub fn sweep(
     atomic_file::write(&jobs_file, format!("{text}\n").as_bytes())?;
     write_reports(&config.out, &rows)?;
     Ok((rows, Some(job_id)))
+}
+
+/// Every seed's row from its run directory and the scheduler's task states, and the seeds
+/// still to submit (never submitted, or submitted and ended without a summary).
+fn collect(config: &SweepConfig, commit: &str, submissions: &Submissions) -> (Vec<Row>, Vec<u64>) {
+    let mut states = std::collections::HashMap::new();
+    for job in &submissions.jobs {
+        for (task, state) in task_states(&job.job_id) {
+            states.insert(job.first + task, state);
+        }
+    }
+    let mut rows = Vec::new();
+    let mut open = Vec::new();
+    for seed in config.seeds.seeds() {
+        let summary = config.out.join(format!("seed-{seed}/summary.json"));
+        if let Ok(summary) = read_json::<RunSummary>(&summary) {
+            let mut row = super::finished_row(config, seed, commit, &summary);
+            row.action = Action::Skipped;
+            rows.push(row);
+            continue;
+        }
+        let submitted = submissions.jobs.iter().any(|j| j.seeds.contains(&seed));
+        let mut row = Row::pending(seed);
+        match (submitted, states.get(&seed)) {
+            (_, Some(TaskState::Pending)) => {}
+            (_, Some(TaskState::Running)) => row.status = Status::Running,
+            (true, ended) => {
+                let why = match ended {
+                    Some(TaskState::Ended(state)) => state.clone(),
+                    _ => "gone".to_owned(),
+                };
+                row = row.failed(&SlurmTaskEnded { seed, state: why });
+                open.push(seed);
+            }
+            (false, _) => open.push(seed),
+        }
+        rows.push(row);
+    }
+    (rows, open)
 }
 
 /// `sbatch --parsable SCRIPT`, with the sweep's extra arguments; the job id.
