@@ -99,16 +99,7 @@ pub struct RunConfig {
 /// write (naming the file), or the stage whose target the run missed.
 pub fn run_all(config: &RunConfig) -> Result<Summary> {
     let out = &config.out;
-    for dir in [out.clone(), out.join("checkpoints"), out.join("plots")] {
-        std::fs::create_dir_all(&dir).map_err(TrainError::io(&dir))?;
-    }
-    let snapshot = if config.resume {
-        record::load(config)?
-    } else {
-        None
-    };
-    write_json(&out.join("config.json"), config)?;
-    atomic_file::write(&out.join("config.toml"), config.to_toml()?.as_bytes())?;
+    let snapshot = prepare_run_dir(config)?;
     let clock = Checkpointer::new(config, snapshot.as_ref().map(|s| &s.progress));
     let scene = Scene::load(config.object)?;
     let expert = Expert::new(
@@ -122,19 +113,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         expert,
         clock: &clock,
     };
-    let setup = BcSetup {
-        scene: &scene,
-        task: config.task,
-        strategy: config.strategy,
-        config: config.bc.clone(),
-        expert,
-        seed: config.seed,
-        profile: config.train_profile.clone(),
-        perturbation: config.train_perturbation,
-        ideal_share: config.ideal_share,
-    };
-
-    let bc = stages::behaviours(setup, snapshot.as_ref(), &eval)?;
+    let bc = stages::behaviours(bc_setup(config, &scene, expert), snapshot.as_ref(), &eval)?;
     let mut episodes = StageEpisodes::of_behaviours(&bc.stages);
     let mut train_env_time_s = bc.env_time_s;
     let mut metrics = Metrics::default();
@@ -152,18 +131,7 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
             times,
             &clock,
         );
-        write_json(&out.join("summary.json"), &summary)?;
-        match &summary.failure {
-            Some(f) => Err(TrainError::StageFailed {
-                stage: f.stage.clone(),
-                reached: f.reached.clone(),
-                dir: out.clone(),
-            }),
-            None => {
-                point_latest_at(out)?;
-                Ok(summary)
-            }
-        }
+        conclude(out, summary)
     };
     let (kind, sequencing, behaviours_blob) = if config.strategy == Strategy::EndToEnd {
         (ModelKind::EndToEnd, Sequencing::Head(Head::EndToEnd), None)
@@ -205,6 +173,61 @@ pub fn run_all(config: &RunConfig) -> Result<Summary> {
         choreographer_failure(config, &evidence).or_else(|| final_failure(config, kind, &shipped));
     let times = (train_env_time_s, train_wall_clock_s);
     finish(episodes, Some(&shipped), failure, &evidence, times)
+}
+
+/// What behaviour cloning is configured by, from the run's configuration.
+fn bc_setup<'a>(config: &RunConfig, scene: &'a Scene, expert: Expert) -> BcSetup<'a> {
+    BcSetup {
+        scene,
+        task: config.task,
+        strategy: config.strategy,
+        config: config.bc.clone(),
+        expert,
+        seed: config.seed,
+        profile: config.train_profile.clone(),
+        perturbation: config.train_perturbation,
+        ideal_share: config.ideal_share,
+    }
+}
+
+/// Creates the run directory and its subdirectories, loads the resume snapshot when the
+/// run resumes, and writes the configuration (config.json, config.toml) before any stage.
+///
+/// # Errors
+/// A directory or file that cannot be written, or an unreadable resume checkpoint.
+fn prepare_run_dir(config: &RunConfig) -> Result<Option<record::RunSnapshot>> {
+    let out = &config.out;
+    for dir in [out.clone(), out.join("checkpoints"), out.join("plots")] {
+        std::fs::create_dir_all(&dir).map_err(TrainError::io(&dir))?;
+    }
+    let snapshot = if config.resume {
+        record::load(config)?
+    } else {
+        None
+    };
+    write_json(&out.join("config.json"), config)?;
+    atomic_file::write(&out.join("config.toml"), config.to_toml()?.as_bytes())?;
+    Ok(snapshot)
+}
+
+/// Writes the run's summary.json; a failed run returns its stage's error, a successful
+/// one moves `latest` to itself.
+///
+/// # Errors
+/// The summary cannot be written, `latest` cannot be moved, or the run failed.
+fn conclude(out: &std::path::Path, summary: Summary) -> Result<Summary> {
+    write_json(&out.join("summary.json"), &summary)?;
+    match &summary.failure {
+        Some(f) => Err(TrainError::StageFailed {
+            stage: f.stage.clone(),
+            reached: f.reached.clone(),
+            dir: out.to_path_buf(),
+        }),
+        None => {
+            point_latest_at(out)?;
+            Ok(summary)
+        }
+    }
 }
 
 /// The heads' verification: the pipeline stage must have stopped on its evidence (heads
