@@ -1,5 +1,5 @@
 //! The workspace's one atomic file write. Every artefact subsume writes (checkpoints, blobs,
-//! run records, reports, plots) goes through [`write`], so a reader sees the old file or
+//! run records, reports, plots) goes through [`write()`], so a reader sees the old file or
 //! the whole new one, and a failed or killed write leaves nothing half-written behind.
 
 use std::io::Write as _;

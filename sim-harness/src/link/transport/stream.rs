@@ -109,7 +109,7 @@ impl Transport for StreamTransport {
     }
 
     /// Stops the reader, closes the writer (end of stream for a child's stdin), runs the
-    /// peer's own close and waits (up to [`READER_GRACE`]) for the reader thread, so the
+    /// peer's own close and waits (up to `READER_GRACE`) for the reader thread, so the
     /// device is free when this returns. Closing twice is a no-op.
     fn close(&mut self) -> String {
         self.stop.store(true, Ordering::Relaxed);
