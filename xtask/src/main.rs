@@ -475,6 +475,13 @@ fn test_phases(root: &Path, phases: &mut Phases) -> Result<(), String> {
         cargo(root, &["fmt", "--all", "--", "--check"])
     })?;
     phases.run("cargo clippy (workspace, all targets)", || clippy(root))?;
+    phases.run("cargo doc --no-deps (warnings denied)", || {
+        cargo_env(
+            root,
+            &["doc", "--no-deps", "--workspace", "--quiet"],
+            &[("RUSTDOCFLAGS", "-D warnings")],
+        )
+    })?;
     phases.run("cargo test --workspace (with doc tests)", || {
         let library_path = doc_test_library_path(root);
         cargo_env(
