@@ -151,7 +151,8 @@ pub struct A3cConfig {
     #[serde(default = "knock_gate_default")]
     pub knock_threshold: f64,
     /// Weight of the expert's guidance: a cross-entropy toward the behaviour the expert's
-    /// phase logic names on each decision's true state, added to the actor-critic loss on
+    /// phase logic names on each decision's state (the one `precondition_from` judges: the
+    /// sensed one by default), added to the actor-critic loss on
     /// the arbiter's own episodes (DAgger's labels on the states the arbiter visits; 0:
     /// off). The heads are cloned from the same expert; without its labels the arbiter
     /// meets rare states (a block slipping out in retract) too seldom for the reward alone
